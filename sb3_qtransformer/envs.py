@@ -1,0 +1,112 @@
+"""MetaWorld v3 tasks as gymnasium ids, and ``make_agents``: n parallel agents as one VecEnv (DQT).
+
+Importing this module registers ``MetaWorld/<task>`` (e.g. ``MetaWorld/door-unlock-v3``) for every
+MetaWorld v3 task, so ``gym.make`` and rl-zoo3's ``--gym-packages sb3_qtransformer.envs`` work, also
+inside ``SubprocVecEnv`` workers.
+"""
+
+import difflib
+from typing import Any
+
+import gymnasium as gym
+import metaworld
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+
+from sb3_qtransformer.wrappers import EpisodeSuccess, NoisyReward
+
+TASKS: tuple[str, ...] = tuple(sorted(metaworld.ALL_V3_ENVIRONMENTS))
+PAPER_TASKS: tuple[str, ...] = ("door-unlock-v3", "hammer-v3", "reach-wall-v3", "plate-slide-v3")
+NAMESPACE = "MetaWorld"
+
+
+def check_task(task: str) -> str:
+    """Return the MetaWorld task name of ``task`` (``door-unlock-v3`` or ``MetaWorld/door-unlock-v3``).
+
+    :raises ValueError: for an unknown task, suggesting close names
+    """
+    name = task.removeprefix(f"{NAMESPACE}/")
+    if name not in TASKS:
+        close = difflib.get_close_matches(name, TASKS, n=3, cutoff=0.5)
+        hint = f" Did you mean {', '.join(close)}?" if close else ""
+        raise ValueError(f"Unknown MetaWorld task {task!r}.{hint} Known tasks: {', '.join(TASKS)}")
+    return name
+
+
+def env_id(task: str) -> str:
+    """The gymnasium id registered for a task, e.g. ``MetaWorld/door-unlock-v3``."""
+    return f"{NAMESPACE}/{check_task(task)}"
+
+
+def make_metaworld_env(task: str, seed: int | None = None, render_mode: str | None = None, **kwargs: Any) -> gym.Env:
+    """One MetaWorld v3 env (random goal per episode, 500-step episodes) that reports ``is_success``.
+
+    :param task: MetaWorld task name, e.g. ``door-unlock-v3``
+    :param seed: seed of MetaWorld's task sampler (reset seeds still apply)
+    :param render_mode: passed to MetaWorld
+    :param kwargs: further MetaWorld options (``max_episode_steps``, ``terminate_on_success``, ...)
+    """
+    env = metaworld.make_mt_envs(check_task(task), seed=seed, render_mode=render_mode, **kwargs)
+    return EpisodeSuccess(env)
+
+
+def register_envs() -> None:
+    """Register ``MetaWorld/<task>`` for every MetaWorld v3 task (idempotent)."""
+    for task in TASKS:
+        gym_id = f"{NAMESPACE}/{task}"
+        if gym_id not in gym.registry:
+            gym.register(
+                id=gym_id,
+                entry_point="sb3_qtransformer.envs:make_metaworld_env",
+                kwargs={"task": task},
+                disable_env_checker=True,  # MetaWorld's obs leave their declared bounds
+            )
+
+
+def make_agents(
+    task: str,
+    n_agents: int = 1,
+    seed: int | None = 0,
+    noise_mean: float = 0.0,
+    noise_std: float = 0.0,
+    robust: bool = False,
+    n_samples: int = 100,
+    vec_env_cls: type[VecEnv] | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+) -> VecEnv:
+    """``n_agents`` MetaWorld envs as one VecEnv: the agents of DQT, acting with the learner's weights.
+
+    Agent i is seeded with ``seed + i``. Noise is added when ``noise_std > 0`` or ``noise_mean != 0``;
+    ``robust=True`` replaces a single noisy reading by the median of ``n_samples`` (eq. 14-15).
+
+    :param task: MetaWorld task name (``door-unlock-v3``) or id (``MetaWorld/door-unlock-v3``)
+    :param n_agents: number of parallel agents
+    :param seed: base seed
+    :param noise_mean: mean of the reward noise (mu)
+    :param noise_std: standard deviation of the reward noise (sigma)
+    :param robust: use the median robust reward
+    :param n_samples: noisy readings for the robust reward
+    :param vec_env_cls: VecEnv class; default ``SubprocVecEnv`` for more than one agent
+    :param env_kwargs: further MetaWorld options
+    """
+    if int(n_agents) != n_agents or n_agents < 1:
+        raise ValueError(f"n_agents must be an integer >= 1, got {n_agents}")
+    gym_id = env_id(task)
+    wrapper_class, wrapper_kwargs = None, None
+    if noise_std > 0 or noise_mean != 0 or robust:
+        wrapper_class = NoisyReward
+        wrapper_kwargs = {"mean": noise_mean, "std": noise_std, "n_samples": n_samples if robust else 1}
+    if vec_env_cls is None:
+        vec_env_cls = SubprocVecEnv if n_agents > 1 else DummyVecEnv
+    return make_vec_env(
+        f"{__name__}:{gym_id}",  # "module:id" makes each worker import this module, which registers the ids
+        n_envs=int(n_agents),
+        seed=seed,
+        env_kwargs=env_kwargs,
+        wrapper_class=wrapper_class,
+        wrapper_kwargs=wrapper_kwargs,
+        vec_env_cls=vec_env_cls,
+    )
+
+
+register_envs()

@@ -1,0 +1,351 @@
+"""Policies for Q-Transformer: action discretizer, causal transformer Q-network, the SB3 policy.
+
+Shapes in comments use B = batch, N = action dimensions, K = bins per dimension,
+H = Q-heads (1, or 2 for twin heads), D = ``d_model``.
+"""
+
+from typing import Any
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor, create_mlp
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from torch import nn
+
+KVCache = list[tuple[th.Tensor, th.Tensor]]
+
+
+# ---------------------------------------------------------------------------------------------
+# Action discretization: scaled actions in [-1, 1] <-> bin indices in {0, ..., K - 1}
+# ---------------------------------------------------------------------------------------------
+def actions_to_bins(scaled_actions: th.Tensor, n_bins: int) -> th.Tensor:
+    """Index of the uniform bin of [-1, 1] that holds each (scaled) action component.
+
+    :param scaled_actions: actions rescaled to [-1, 1], shape (B, N)
+    :param n_bins: number of bins per dimension
+    :return: long tensor of bin indices, shape (B, N)
+    """
+    bins = th.floor((scaled_actions + 1.0) * (n_bins / 2.0)).long()
+    return bins.clamp_(0, n_bins - 1)
+
+
+def bins_to_actions(bins: th.Tensor, n_bins: int) -> th.Tensor:
+    """Centre of each bin, in [-1, 1]: ``-1 + (2k + 1) / K``.
+
+    :param bins: bin indices, shape (B, N)
+    :param n_bins: number of bins per dimension
+    :return: float tensor of scaled actions, shape (B, N)
+    """
+    return (2.0 * bins.float() + 1.0) / n_bins - 1.0
+
+
+# ---------------------------------------------------------------------------------------------
+# A compact GPT-style causal transformer with an incremental (KV cache) path
+# ---------------------------------------------------------------------------------------------
+class CausalSelfAttention(nn.Module):
+    """Multi-head causal self-attention; ``kv_cache`` turns it into one incremental step."""
+
+    def __init__(self, d_model: int, n_heads: int, dropout: float = 0.0):
+        super().__init__()
+        if d_model % n_heads != 0:
+            raise ValueError(f"d_model ({d_model}) must be divisible by n_heads ({n_heads})")
+        self.n_heads = n_heads
+        self.qkv = nn.Linear(d_model, 3 * d_model)
+        self.proj = nn.Linear(d_model, d_model)
+        self.dropout = dropout
+
+    def forward(
+        self, x: th.Tensor, kv_cache: tuple[th.Tensor, th.Tensor] | None = None
+    ) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor]]:
+        batch, seq, d_model = x.shape
+        # (B, T, 3D) -> 3 x (B, heads, T, D / heads)
+        q, k, v = self.qkv(x).view(batch, seq, 3, self.n_heads, d_model // self.n_heads).permute(2, 0, 3, 1, 4)
+        if kv_cache is not None:
+            # Incremental step: the new query sees every cached position and itself.
+            k = th.cat([kv_cache[0], k], dim=2)
+            v = th.cat([kv_cache[1], v], dim=2)
+        dropout = self.dropout if self.training else 0.0
+        y = F.scaled_dot_product_attention(q, k, v, dropout_p=dropout, is_causal=kv_cache is None and seq > 1)
+        y = y.transpose(1, 2).reshape(batch, seq, d_model)  # (B, T, D)
+        return self.proj(y), (k, v)
+
+
+class TransformerBlock(nn.Module):
+    """Pre-norm transformer block: ``x + attn(ln(x))`` then ``x + mlp(ln(x))``."""
+
+    def __init__(self, d_model: int, n_heads: int, ff_mult: int = 4, dropout: float = 0.0):
+        super().__init__()
+        self.ln_attn = nn.LayerNorm(d_model)
+        self.attn = CausalSelfAttention(d_model, n_heads, dropout)
+        self.ln_mlp = nn.LayerNorm(d_model)
+        self.mlp = nn.Sequential(
+            nn.Linear(d_model, ff_mult * d_model),
+            nn.GELU(),
+            nn.Linear(ff_mult * d_model, d_model),
+            nn.Dropout(dropout),
+        )
+
+    def forward(
+        self, x: th.Tensor, kv_cache: tuple[th.Tensor, th.Tensor] | None = None
+    ) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor]]:
+        attn_out, new_cache = self.attn(self.ln_attn(x), kv_cache)
+        x = x + attn_out
+        x = x + self.mlp(self.ln_mlp(x))
+        return x, new_cache
+
+
+class QTransformerNetwork(BasePolicy):
+    """Causal transformer over [state token, tokens of action dimensions 1..N-1].
+
+    The output at position i holds the Q-values of every bin of dimension i+1 given the state and
+    the bins of dimensions 1..i (eq. 9 of the paper, Q-Transformer's autoregressive Q-function).
+
+    :param observation_space: Observation space
+    :param action_space: bounded Box action space
+    :param features_extractor: SB3 features extractor for the state
+    :param features_dim: its output size
+    :param n_bins: bins per action dimension
+    :param d_model: token width
+    :param n_layers: transformer blocks
+    :param n_heads: attention heads
+    :param ff_mult: width of the block MLP, as a multiple of ``d_model``
+    :param dropout: dropout in attention and MLP
+    :param state_net_arch: hidden sizes of the MLP from features to the state token
+    :param n_q_heads: 1, or 2 for twin Q-heads (their minimum is used)
+    :param dueling: dueling head, ``Q = V + A - mean(A)`` per dimension
+    :param normalize_images: as in SB3
+    """
+
+    action_space: spaces.Box
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        features_extractor: BaseFeaturesExtractor,
+        features_dim: int,
+        n_bins: int = 256,
+        d_model: int = 64,
+        n_layers: int = 1,
+        n_heads: int = 2,
+        ff_mult: int = 2,
+        dropout: float = 0.0,
+        state_net_arch: list[int] | None = None,
+        n_q_heads: int = 2,
+        dueling: bool = False,
+        normalize_images: bool = True,
+    ):
+        super().__init__(
+            observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
+        )
+        self.n_dims = int(np.prod(action_space.shape))
+        self.n_bins = n_bins
+        self.n_q_heads = n_q_heads
+        self.dueling = dueling
+        state_net_arch = [256] if state_net_arch is None else state_net_arch
+
+        self.state_encoder = nn.Sequential(*create_mlp(features_dim, d_model, state_net_arch, nn.ReLU))
+        # One embedding table per previous action dimension, stored as one table with offsets.
+        self.action_embedding = nn.Embedding(max(self.n_dims - 1, 1) * n_bins, d_model)
+        self.register_buffer("dim_offsets", th.arange(max(self.n_dims - 1, 1)) * n_bins, persistent=False)
+        self.position_embedding = nn.Parameter(th.zeros(self.n_dims, d_model))
+        nn.init.normal_(self.position_embedding, std=0.02)
+        self.blocks = nn.ModuleList(
+            [TransformerBlock(d_model, n_heads, ff_mult, dropout) for _ in range(n_layers)]
+        )
+        self.ln_final = nn.LayerNorm(d_model)
+        self.advantage_head = nn.Linear(d_model, n_q_heads * n_bins)
+        self.value_head = nn.Linear(d_model, n_q_heads) if dueling else None
+
+    # --- building blocks ---------------------------------------------------------------------
+    def state_token(self, obs: PyTorchObs) -> th.Tensor:
+        """(B, 1, D): the encoded state at position 0."""
+        features = self.extract_features(obs, self.features_extractor)
+        return (self.state_encoder(features) + self.position_embedding[0]).unsqueeze(1)
+
+    def action_tokens(self, bins: th.Tensor, first_dim: int = 0) -> th.Tensor:
+        """(B, T, D): tokens of action dimensions ``first_dim..first_dim+T-1`` (0-based) for positions after them."""
+        n_tokens = bins.shape[1]
+        offsets = self.dim_offsets[first_dim : first_dim + n_tokens]
+        positions = self.position_embedding[first_dim + 1 : first_dim + 1 + n_tokens]
+        return self.action_embedding(bins + offsets) + positions
+
+    def q_head(self, hidden: th.Tensor) -> th.Tensor:
+        """(B, T, D) -> Q-values (B, T, H, K)."""
+        hidden = self.ln_final(hidden)
+        advantages = self.advantage_head(hidden).unflatten(-1, (self.n_q_heads, self.n_bins))
+        if self.value_head is None:
+            return advantages
+        values = self.value_head(hidden).unsqueeze(-1)  # (B, T, H, 1)
+        return values + advantages - advantages.mean(dim=-1, keepdim=True)
+
+    def _run_blocks(self, x: th.Tensor, kv_caches: KVCache | None = None) -> tuple[th.Tensor, KVCache]:
+        new_caches = []
+        for layer, block in enumerate(self.blocks):
+            x, cache = block(x, None if kv_caches is None else kv_caches[layer])
+            new_caches.append(cache)
+        return x, new_caches
+
+    # --- the three uses: teacher forcing, first dimension only, greedy decoding ---------------
+    def forward(self, obs: PyTorchObs, action_bins: th.Tensor) -> th.Tensor:
+        """Q-values of every dimension given the dataset's previous dimensions (teacher forcing).
+
+        :param obs: observations (B, ...)
+        :param action_bins: bins of the taken actions (B, N); the last one is not an input
+        :return: Q-values (B, N, H, K)
+        """
+        tokens = th.cat([self.state_token(obs), self.action_tokens(action_bins[:, : self.n_dims - 1])], dim=1)
+        hidden, _ = self._run_blocks(tokens)  # (B, N, D)
+        return self.q_head(hidden)
+
+    def first_dim_q_values(self, obs: PyTorchObs) -> th.Tensor:
+        """Q-values of dimension 1 only, (B, H, K): position 0 sees only the state token."""
+        hidden, _ = self._run_blocks(self.state_token(obs))
+        return self.q_head(hidden)[:, 0]
+
+    def greedy_bins(self, obs: PyTorchObs) -> th.Tensor:
+        """Autoregressive argmax (eq. 1), one dimension at a time with a KV cache.
+
+        :return: greedy bins (B, N)
+        """
+        tokens = self.state_token(obs)  # (B, 1, D)
+        kv_caches: KVCache | None = None
+        chosen = []
+        for dim in range(self.n_dims):
+            hidden, kv_caches = self._run_blocks(tokens, kv_caches)
+            q_values = self.q_head(hidden)[:, 0].min(dim=1).values  # (B, K), min over Q-heads
+            best = q_values.argmax(dim=1, keepdim=True)  # (B, 1)
+            chosen.append(best)
+            if dim < self.n_dims - 1:
+                tokens = self.action_tokens(best, first_dim=dim)
+        return th.cat(chosen, dim=1)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
+        return bins_to_actions(self.greedy_bins(observation), self.n_bins)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(n_bins=self.n_bins, n_q_heads=self.n_q_heads, dueling=self.dueling)
+        return data
+
+
+class QTransformerPolicy(BasePolicy):
+    """Policy holding the online and the target Q-Transformer networks and the optimizer.
+
+    Actions are produced in [-1, 1] (``squash_output=True``) and unscaled by ``predict``.
+
+    :param observation_space: Observation space
+    :param action_space: bounded Box action space
+    :param lr_schedule: learning rate schedule
+    :param n_bins: bins per action dimension (>= 2)
+    :param d_model: token width
+    :param n_layers: transformer blocks
+    :param n_heads: attention heads
+    :param ff_mult: block MLP width as a multiple of ``d_model``
+    :param dropout: dropout rate
+    :param state_net_arch: hidden sizes of the state-token MLP
+    :param n_q_heads: 1, or 2 for twin Q-heads
+    :param dueling: use a dueling head
+    :param features_extractor_class: SB3 features extractor class
+    :param features_extractor_kwargs: its keyword arguments
+    :param normalize_images: as in SB3
+    :param optimizer_class: optimizer class
+    :param optimizer_kwargs: optimizer keyword arguments, excluding the learning rate
+    """
+
+    q_net: QTransformerNetwork
+    q_net_target: QTransformerNetwork
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        n_bins: int = 256,
+        d_model: int = 64,
+        n_layers: int = 1,
+        n_heads: int = 2,
+        ff_mult: int = 2,
+        dropout: float = 0.0,
+        state_net_arch: list[int] | None = None,
+        n_q_heads: int = 2,
+        dueling: bool = False,
+        features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+    ):
+        if not isinstance(n_bins, (int, np.integer)) or n_bins < 2:
+            raise ValueError(f"n_bins must be an integer >= 2, got {n_bins!r}")
+        if n_q_heads not in (1, 2):
+            raise ValueError(f"n_q_heads must be 1 or 2 (twin Q-heads), got {n_q_heads!r}")
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor_class,
+            features_extractor_kwargs,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            normalize_images=normalize_images,
+            squash_output=True,
+        )
+        self.n_bins = int(n_bins)
+        self.net_args = {
+            "observation_space": self.observation_space,
+            "action_space": self.action_space,
+            "n_bins": self.n_bins,
+            "d_model": d_model,
+            "n_layers": n_layers,
+            "n_heads": n_heads,
+            "ff_mult": ff_mult,
+            "dropout": dropout,
+            "state_net_arch": state_net_arch,
+            "n_q_heads": n_q_heads,
+            "dueling": dueling,
+            "normalize_images": normalize_images,
+        }
+        self._build(lr_schedule)
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        self.q_net = self.make_q_net()
+        self.q_net_target = self.make_q_net()
+        self.q_net_target.load_state_dict(self.q_net.state_dict())
+        self.q_net_target.set_training_mode(False)
+        self.q_net_target.requires_grad_(False)
+        self.optimizer = self.optimizer_class(  # type: ignore[call-arg]
+            self.q_net.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
+        )
+
+    def make_q_net(self) -> QTransformerNetwork:
+        net_args = self._update_features_extractor(self.net_args, features_extractor=None)
+        return QTransformerNetwork(**net_args).to(self.device)
+
+    def forward(self, obs: PyTorchObs, deterministic: bool = True) -> th.Tensor:
+        return self._predict(obs, deterministic=deterministic)
+
+    def _predict(self, obs: PyTorchObs, deterministic: bool = True) -> th.Tensor:
+        return self.q_net._predict(obs, deterministic=deterministic)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        net_args = {k: v for k, v in self.net_args.items() if k not in ("observation_space", "action_space")}
+        data.update(
+            lr_schedule=self._dummy_schedule,
+            optimizer_class=self.optimizer_class,
+            optimizer_kwargs=self.optimizer_kwargs,
+            features_extractor_class=self.features_extractor_class,
+            features_extractor_kwargs=self.features_extractor_kwargs,
+            **net_args,
+        )
+        return data
+
+    def set_training_mode(self, mode: bool) -> None:
+        self.q_net.set_training_mode(mode)
+        self.training = mode
+
+
+MlpPolicy = QTransformerPolicy

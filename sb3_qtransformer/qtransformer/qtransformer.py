@@ -1,0 +1,364 @@
+"""Q-Transformer (Chebotar et al., 2023) as an SB3 off-policy algorithm, following section 4.1 of
+"Scalability and Noise Resilience in Q-Transformer" (equations 1-10)."""
+
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
+from stable_baselines3.common.utils import LinearSchedule, polyak_update
+
+from sb3_qtransformer.qtransformer.policies import (
+    MlpPolicy,
+    QTransformerNetwork,
+    QTransformerPolicy,
+    actions_to_bins,
+    bins_to_actions,
+)
+
+SelfQTransformer = TypeVar("SelfQTransformer", bound="QTransformer")
+
+TD_LOSSES = ("mse", "huber")
+REGULARIZERS = ("cql", "min_value", "none")
+
+
+def bellman_targets(
+    next_dim_q_max: th.Tensor,
+    next_state_q_max: th.Tensor,
+    rewards: th.Tensor,
+    dones: th.Tensor,
+    discounts: th.Tensor | float,
+) -> th.Tensor:
+    """Per-dimension Bellman targets, eq. 9.
+
+    :param next_dim_q_max: ``max_a Q_target(s, a^{1:i}, a^{i+1})`` for i = 1..N-1, shape (B, N-1)
+    :param next_state_q_max: ``max_a Q_target(s', a^1)``, shape (B, 1)
+    :param rewards: (B, 1)
+    :param dones: termination (not truncation), (B, 1)
+    :param discounts: gamma, or gamma^n for n-step returns, (B, 1) or a float
+    :return: targets (B, N)
+    """
+    last_dim_target = rewards + (1.0 - dones) * discounts * next_state_q_max  # (B, 1)
+    return th.cat([next_dim_q_max, last_dim_target], dim=1)
+
+
+class QTransformer(OffPolicyAlgorithm):
+    """
+    Q-Transformer: autoregressive Q-learning over discretized action dimensions.
+
+    Each action dimension is cut into ``n_bins`` bins; a causal transformer gives the Q-values of
+    dimension i given the state and dimensions 1..i-1; actions are chosen by argmax one dimension at
+    a time (eq. 1) with epsilon-greedy exploration (eq. 2). The loss is a TD loss on per-dimension
+    Bellman targets (eq. 6, 9) plus ``eta`` times a conservative term (eq. 7-8); the target network
+    is an EMA of the online one (eq. 10). With a VecEnv of n envs it is the paper's DQT: n agents
+    acting with the newest weights (eq. 11), feeding one learner.
+
+    :param policy: The policy model to use ("MlpPolicy" or a class)
+    :param env: The environment to learn from (if registered in Gym, can be str)
+    :param learning_rate: learning rate, or a schedule of the progress remaining (1 to 0)
+    :param buffer_size: size of the replay buffer
+    :param learning_starts: how many steps to collect (uniformly random actions) before learning starts
+    :param batch_size: minibatch size of each gradient update
+    :param tau: EMA coefficient of the target network (eq. 10)
+    :param gamma: discount factor
+    :param train_freq: update the model every ``train_freq`` steps, or a tuple like ``(5, "step")``
+    :param gradient_steps: gradient steps after each rollout (-1: as many as env steps)
+    :param replay_buffer_class: replay buffer class (``None``: chosen automatically)
+    :param replay_buffer_kwargs: keyword arguments of the replay buffer
+    :param optimize_memory_usage: memory efficient replay buffer
+    :param n_steps: n-step returns (SB3's ``NStepReplayBuffer``) when > 1
+    :param target_update_interval: update the target network every ``target_update_interval`` gradient steps
+    :param exploration_fraction: fraction of training over which epsilon decays linearly (eq. 2)
+    :param exploration_initial_eps: initial probability of a random action
+    :param exploration_final_eps: final probability of a random action
+    :param td_loss: "mse" (eq. 6) or "huber"
+    :param regularizer: conservative term: "cql" (eq. 7, logsumexp over bins minus the dataset bin),
+        "min_value" (Q-Transformer's original: push non-dataset bins towards ``min_q_value``) or "none"
+    :param eta: weight of the conservative term (eq. 8)
+    :param min_q_value: value the "min_value" regulariser pushes towards (the lowest return)
+    :param max_grad_norm: maximum gradient norm (``None``: no clipping)
+    :param stats_window_size: window size of the rollout logging
+    :param tensorboard_log: log location for tensorboard (``None``: no logging)
+    :param policy_kwargs: policy keyword arguments (``n_bins``, ``d_model``, ``n_layers``, ...)
+    :param verbose: 0 no output, 1 info, 2 debug
+    :param seed: seed of the pseudo random generators
+    :param device: device (cpu, cuda, auto)
+    :param _init_setup_model: whether to build the network at the creation of the instance
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
+    exploration_schedule: Schedule
+    q_net: QTransformerNetwork
+    q_net_target: QTransformerNetwork
+    policy: QTransformerPolicy
+
+    def __init__(
+        self,
+        policy: str | type[QTransformerPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 3e-4,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 1000,
+        batch_size: int = 256,
+        tau: float = 0.005,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        n_steps: int = 1,
+        target_update_interval: int = 1,
+        exploration_fraction: float = 0.1,
+        exploration_initial_eps: float = 1.0,
+        exploration_final_eps: float = 0.05,
+        td_loss: str = "mse",
+        regularizer: str = "cql",
+        eta: float = 0.1,
+        min_q_value: float = 0.0,
+        max_grad_norm: float | None = 10.0,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        if td_loss not in TD_LOSSES:
+            raise ValueError(f"Unknown td_loss {td_loss!r}; choose one of {TD_LOSSES}")
+        if regularizer not in REGULARIZERS:
+            raise ValueError(f"Unknown regularizer {regularizer!r}; choose one of {REGULARIZERS}")
+        if eta < 0:
+            raise ValueError(f"eta must be >= 0, got {eta}")
+        if target_update_interval < 1:
+            raise ValueError(f"target_update_interval must be >= 1, got {target_update_interval}")
+        super().__init__(
+            policy,
+            env,
+            learning_rate,
+            buffer_size,
+            learning_starts,
+            batch_size,
+            tau,
+            gamma,
+            train_freq,
+            gradient_steps,
+            action_noise=None,  # exploration is epsilon-greedy
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            n_steps=n_steps,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            sde_support=False,
+            supported_action_spaces=None,  # checked below with a clearer message
+            support_multi_env=True,
+        )
+        self._check_action_space(self.action_space)
+        self.exploration_initial_eps = exploration_initial_eps
+        self.exploration_final_eps = exploration_final_eps
+        self.exploration_fraction = exploration_fraction
+        self.target_update_interval = target_update_interval
+        self.td_loss = td_loss
+        self.regularizer = regularizer
+        self.eta = eta
+        self.min_q_value = min_q_value
+        self.max_grad_norm = max_grad_norm
+        # "epsilon" of the epsilon-greedy exploration
+        self.exploration_rate = 0.0
+
+        if _init_setup_model:
+            self._setup_model()
+
+    @staticmethod
+    def _check_action_space(action_space: spaces.Space | None) -> None:
+        if not isinstance(action_space, spaces.Box):
+            raise TypeError(
+                "QTransformer needs a continuous Box action space (each dimension is discretized into bins), "
+                f"got {action_space}"
+            )
+        if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
+            raise ValueError(
+                f"QTransformer needs a bounded Box action space (finite low and high) to place its bins, got {action_space}"
+            )
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self._create_aliases()
+        self.exploration_schedule = LinearSchedule(
+            self.exploration_initial_eps, self.exploration_final_eps, self.exploration_fraction
+        )
+
+    def _create_aliases(self) -> None:
+        self.q_net = self.policy.q_net
+        self.q_net_target = self.policy.q_net_target
+        self.n_bins = self.policy.n_bins
+
+    def _on_step(self) -> None:
+        """Update the exploration rate (eq. 2); called after each env step in ``collect_rollouts``."""
+        self.exploration_rate = self.exploration_schedule(self._current_progress_remaining)
+        self.logger.record("rollout/exploration_rate", self.exploration_rate)
+
+    # --- targets and losses (eq. 6-9) ------------------------------------------------------------
+    def compute_targets(
+        self,
+        observations: PyTorchObs,
+        action_bins: th.Tensor,
+        next_observations: PyTorchObs,
+        rewards: th.Tensor,
+        dones: th.Tensor,
+        discounts: th.Tensor | float,
+    ) -> th.Tensor:
+        """Targets of eq. 9 from the target network, min over twin Q-heads, shape (B, N)."""
+        with th.no_grad():
+            # i < N: max over bins of dimension i+1 given the dataset's a^{1:i}
+            q_same_state = self.q_net_target(observations, action_bins)  # (B, N, H, K)
+            next_dim_q_max = q_same_state[:, 1:].min(dim=2).values.max(dim=2).values  # (B, N-1)
+            # i = N: bootstrap from dimension 1 of the next state (needs the state token only)
+            q_next_state = self.q_net_target.first_dim_q_values(next_observations)  # (B, H, K)
+            next_state_q_max = q_next_state.min(dim=1).values.max(dim=1, keepdim=True).values  # (B, 1)
+            return bellman_targets(next_dim_q_max, next_state_q_max, rewards, dones, discounts)
+
+    def conservative_loss(self, q_values: th.Tensor, action_bins: th.Tensor, q_taken: th.Tensor) -> th.Tensor:
+        """Conservative term of eq. 7 (``"cql"``) or Q-Transformer's original regulariser (``"min_value"``).
+
+        :param q_values: (B, N, H, K)
+        :param action_bins: dataset bins (B, N)
+        :param q_taken: Q-values of the dataset bins (B, N, H)
+        """
+        if self.regularizer == "cql":
+            return (th.logsumexp(q_values, dim=-1) - q_taken).mean()
+        if self.regularizer == "min_value":
+            not_taken = 1.0 - F.one_hot(action_bins, self.n_bins).unsqueeze(2).to(q_values.dtype)  # (B, N, 1, K)
+            squared = (q_values - self.min_q_value).pow(2) * not_taken
+            return squared.sum(dim=-1).mean() / (self.n_bins - 1)
+        return q_values.new_zeros(())
+
+    def train(self, gradient_steps: int, batch_size: int = 256) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+
+        losses, td_losses, conservative_losses, q_means = [], [], [], []
+        for _ in range(gradient_steps):
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            # For n-step replay, the discount is gamma**n (when no early termination)
+            discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
+            if not th.isfinite(replay_data.rewards).all():
+                raise ValueError(
+                    "QTransformer.train(): the replay buffer holds a NaN or infinite reward; "
+                    "check the environment or reward wrapper (for example the noise parameters)"
+                )
+            action_bins = actions_to_bins(replay_data.actions.flatten(1), self.n_bins)  # (B, N)
+
+            targets = self.compute_targets(
+                replay_data.observations,
+                action_bins,
+                replay_data.next_observations,
+                replay_data.rewards,
+                replay_data.dones,
+                discounts,
+            )  # (B, N)
+
+            q_values = self.q_net(replay_data.observations, action_bins)  # (B, N, H, K)
+            index = action_bins[:, :, None, None].expand(-1, -1, q_values.shape[2], 1)
+            q_taken = q_values.gather(dim=3, index=index).squeeze(3)  # (B, N, H)
+            targets = targets.unsqueeze(2).expand_as(q_taken)
+            if self.td_loss == "huber":
+                td_loss = F.smooth_l1_loss(q_taken, targets)
+            else:
+                td_loss = F.mse_loss(q_taken, targets)  # eq. 6, averaged over dimensions
+            conservative_loss = self.conservative_loss(q_values, action_bins, q_taken)
+            loss = td_loss + self.eta * conservative_loss  # eq. 8
+
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            if self.max_grad_norm is not None:
+                th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+            self.policy.optimizer.step()
+            self._n_updates += 1
+
+            if self._n_updates % self.target_update_interval == 0:
+                polyak_update(self.q_net.parameters(), self.q_net_target.parameters(), self.tau)  # eq. 10
+
+            losses.append(loss.detach())
+            td_losses.append(td_loss.detach())
+            conservative_losses.append(conservative_loss.detach())
+            q_means.append(q_taken.detach().mean())
+
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/loss", th.stack(losses).mean().item())
+        self.logger.record("train/td_loss", th.stack(td_losses).mean().item())
+        self.logger.record("train/conservative_loss", th.stack(conservative_losses).mean().item())
+        self.logger.record("train/q_mean", th.stack(q_means).mean().item())
+
+    # --- acting (eq. 1) ---------------------------------------------------------------------------
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """Greedy autoregressive action; with probability ``exploration_rate`` (per env) a random one.
+
+        Deterministic predictions never explore.
+        """
+        vectorized = self.policy.is_vectorized_observation(observation)
+        n_batch = 1
+        if vectorized:
+            first = observation[next(iter(observation.keys()))] if isinstance(observation, dict) else observation
+            n_batch = first.shape[0]
+        explore = np.zeros(n_batch, dtype=bool)
+        if not deterministic and self.exploration_rate > 0:
+            explore = np.random.rand(n_batch) < self.exploration_rate
+        if explore.all():
+            action = self._random_actions(n_batch)
+        else:
+            action, state = self.policy.predict(observation, state, episode_start, deterministic)
+            action = action.reshape((n_batch, *self.action_space.shape))
+            if explore.any():
+                action[explore] = self._random_actions(int(explore.sum()))
+        if not vectorized:
+            action = action[0]
+        return action, state
+
+    def _random_actions(self, n: int) -> np.ndarray:
+        """Uniformly random bins, returned as actions in the env's scale, shape (n, *action_shape)."""
+        n_dims = int(np.prod(self.action_space.shape))
+        bins = th.as_tensor(np.random.randint(0, self.n_bins, size=(n, n_dims)))
+        scaled = bins_to_actions(bins, self.n_bins).numpy()
+        return self.policy.unscale_action(scaled).reshape((n, *self.action_space.shape)).astype(self.action_space.dtype)
+
+    def learn(
+        self: SelfQTransformer,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "QTransformer",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfQTransformer:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "q_net", "q_net_target"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "policy.optimizer"], []
