@@ -81,20 +81,19 @@ class TransformerBlock(nn.Module):
         self.ln_attn = nn.LayerNorm(d_model)
         self.attn = CausalSelfAttention(d_model, n_heads, dropout)
         self.ln_mlp = nn.LayerNorm(d_model)
-        self.mlp = nn.Sequential(
-            nn.Linear(d_model, ff_mult * d_model),
-            nn.GELU(),
-            nn.Linear(ff_mult * d_model, d_model),
-            nn.Dropout(dropout),
-        )
+        self.mlp_in = nn.Linear(d_model, ff_mult * d_model)
+        self.mlp_out = nn.Linear(ff_mult * d_model, d_model)
+        self.dropout = dropout
 
     def forward(
         self, x: th.Tensor, kv_cache: tuple[th.Tensor, th.Tensor] | None = None
     ) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor]]:
         attn_out, new_cache = self.attn(self.ln_attn(x), kv_cache)
         x = x + attn_out
-        x = x + self.mlp(self.ln_mlp(x))
-        return x, new_cache
+        mlp_out = self.mlp_out(F.gelu(self.mlp_in(self.ln_mlp(x))))
+        if self.dropout > 0:
+            mlp_out = F.dropout(mlp_out, self.dropout, self.training)
+        return x + mlp_out, new_cache
 
 
 class QTransformerNetwork(BasePolicy):
@@ -211,12 +210,16 @@ class QTransformerNetwork(BasePolicy):
 
         :return: greedy bins (B, N)
         """
+        with th.inference_mode():
+            return self._greedy_bins(obs)
+
+    def _greedy_bins(self, obs: PyTorchObs) -> th.Tensor:
         tokens = self.state_token(obs)  # (B, 1, D)
         kv_caches: KVCache | None = None
         chosen = []
         for dim in range(self.n_dims):
             hidden, kv_caches = self._run_blocks(tokens, kv_caches)
-            q_values = self.q_head(hidden)[:, 0].min(dim=1).values  # (B, K), min over Q-heads
+            q_values = self.q_head(hidden)[:, 0].amin(dim=1)  # (B, K), min over Q-heads
             best = q_values.argmax(dim=1, keepdim=True)  # (B, 1)
             chosen.append(best)
             if dim < self.n_dims - 1:
@@ -344,7 +347,9 @@ class QTransformerPolicy(BasePolicy):
         return data
 
     def set_training_mode(self, mode: bool) -> None:
-        self.q_net.set_training_mode(mode)
+        # predict() calls this on every step: skip walking the module tree when nothing changes
+        if self.q_net.training != mode:
+            self.q_net.set_training_mode(mode)
         self.training = mode
 
 

@@ -138,6 +138,8 @@ class QTransformer(OffPolicyAlgorithm):
             raise ValueError(f"eta must be >= 0, got {eta}")
         if target_update_interval < 1:
             raise ValueError(f"target_update_interval must be >= 1, got {target_update_interval}")
+        if not isinstance(env, str) and env is not None:
+            self._check_action_space(env.action_space)  # before SB3's own, less explicit, checks
         super().__init__(
             policy,
             env,
@@ -164,7 +166,7 @@ class QTransformer(OffPolicyAlgorithm):
             supported_action_spaces=None,  # checked below with a clearer message
             support_multi_env=True,
         )
-        self._check_action_space(self.action_space)
+        self._check_action_space(self.action_space)  # envs given by id
         self.exploration_initial_eps = exploration_initial_eps
         self.exploration_final_eps = exploration_final_eps
         self.exploration_fraction = exploration_fraction
@@ -223,10 +225,10 @@ class QTransformer(OffPolicyAlgorithm):
         with th.no_grad():
             # i < N: max over bins of dimension i+1 given the dataset's a^{1:i}
             q_same_state = self.q_net_target(observations, action_bins)  # (B, N, H, K)
-            next_dim_q_max = q_same_state[:, 1:].min(dim=2).values.max(dim=2).values  # (B, N-1)
+            next_dim_q_max = q_same_state[:, 1:].amin(dim=2).amax(dim=2)  # (B, N-1)
             # i = N: bootstrap from dimension 1 of the next state (needs the state token only)
             q_next_state = self.q_net_target.first_dim_q_values(next_observations)  # (B, H, K)
-            next_state_q_max = q_next_state.min(dim=1).values.max(dim=1, keepdim=True).values  # (B, 1)
+            next_state_q_max = q_next_state.amin(dim=1).amax(dim=1, keepdim=True)  # (B, 1)
             return bellman_targets(next_dim_q_max, next_state_q_max, rewards, dones, discounts)
 
     def conservative_loss(self, q_values: th.Tensor, action_bins: th.Tensor, q_taken: th.Tensor) -> th.Tensor:

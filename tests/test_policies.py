@@ -1,0 +1,63 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+
+from sb3_qtransformer import QTransformer
+from sb3_qtransformer.qtransformer.policies import actions_to_bins, bins_to_actions
+
+
+@pytest.mark.parametrize("n_bins", [2, 3, 16, 256])
+def test_bins_round_trip(n_bins):
+    bins = th.arange(n_bins).repeat(3, 1)  # (3, K)
+    assert th.equal(actions_to_bins(bins_to_actions(bins, n_bins), n_bins), bins)
+    # every action in [-1, 1] lands in the bin whose centre is within half a bin width
+    actions = th.linspace(-1, 1, 1001).unsqueeze(1)
+    centres = bins_to_actions(actions_to_bins(actions, n_bins), n_bins)
+    assert (centres - actions).abs().max() <= 1.0 / n_bins + 1e-6
+    assert actions_to_bins(th.tensor([[-1.0, 1.0]]), n_bins).tolist() == [[0, n_bins - 1]]
+
+
+def test_bin_centres_are_uniform():
+    assert bins_to_actions(th.arange(4)[None], 4).tolist() == [[-0.75, -0.25, 0.25, 0.75]]
+
+
+@pytest.mark.parametrize("policy_kwargs", [{}, {"n_layers": 2, "n_q_heads": 1, "dueling": True}])
+def test_incremental_argmax_equals_full_recompute(policy_kwargs):
+    space = gym.spaces.Box(-1, 1, (5,), np.float32)
+    obs_space = gym.spaces.Box(-np.inf, np.inf, (7,), np.float32)
+
+    class Env(gym.Env):
+        observation_space, action_space = obs_space, space
+
+    model = QTransformer("MlpPolicy", Env(), policy_kwargs={"n_bins": 32, **policy_kwargs}, seed=3)
+    q_net = model.q_net
+    # random weights give many distinct argmaxes
+    obs = th.randn(64, 7)
+    incremental = q_net.greedy_bins(obs)
+    chosen = th.zeros(64, 5, dtype=th.long)
+    with th.no_grad():
+        for dim in range(5):
+            q = q_net(obs, chosen)[:, dim].amin(dim=1)  # full forward pass over the whole prefix
+            chosen[:, dim] = q.argmax(dim=1)
+    assert th.equal(incremental, chosen)
+    assert len(th.unique(chosen[:, 1:], dim=0)) > 1  # the second and later dims really vary
+
+
+def test_q_values_depend_only_on_previous_dims():
+    space = gym.spaces.Box(-1, 1, (3,), np.float32)
+
+    class Env(gym.Env):
+        observation_space, action_space = gym.spaces.Box(-1, 1, (4,), np.float32), space
+
+    q_net = QTransformer("MlpPolicy", Env(), policy_kwargs={"n_bins": 8}, seed=0).q_net
+    obs = th.randn(2, 4)
+    bins = th.tensor([[1, 2, 3], [1, 2, 3]])
+    changed = bins.clone()
+    changed[:, 1] = 7
+    with th.no_grad():
+        q, q_changed = q_net(obs, bins), q_net(obs, changed)
+    assert q.shape == (2, 3, 2, 8)  # (B, N, H, K)
+    assert th.allclose(q[:, :2], q_changed[:, :2])  # dims 1-2 do not see a2
+    assert not th.allclose(q[:, 2], q_changed[:, 2])  # dim 3 does
+    assert th.allclose(q_net.first_dim_q_values(obs), q[:, 0], atol=1e-6)

@@ -1,0 +1,181 @@
+"""Unit tests of the algorithm: eq. 9 targets, losses, errors, logging, and a task only QT solves."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.logger import configure
+
+from sb3_qtransformer import QTransformer
+from tests.conftest import SMALL, ContextualProduct
+
+
+class TableQ(th.nn.Module):
+    """Stand-in target network returning fixed Q tables, to check the loss code by hand."""
+
+    def __init__(self, same_state: th.Tensor, next_state: th.Tensor):
+        super().__init__()
+        self.same_state, self.next_state = same_state, next_state
+
+    def forward(self, obs, action_bins):
+        return self.same_state
+
+    def first_dim_q_values(self, obs):
+        return self.next_state
+
+
+def make_model(**kwargs):
+    return QTransformer("MlpPolicy", ContextualProduct(), **{**SMALL, **kwargs})
+
+
+def test_targets_match_hand_computed_example():
+    model = make_model(gamma=0.9)
+    # batch 2, N = 2 dims, H = 2 heads, K = 3 bins
+    same_state = th.tensor(
+        [
+            [[[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]], [[1.0, 5.0, 2.0], [3.0, 4.0, 9.0]]],
+            [[[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]], [[-1.0, -2.0, -3.0], [-1.5, 0.0, -4.0]]],
+        ]
+    )
+    next_state = th.tensor([[[2.0, 8.0, 1.0], [3.0, 6.0, 7.0]], [[1.0, 1.0, 1.0], [0.0, 0.0, 0.0]]])
+    model.q_net_target = TableQ(same_state, next_state)
+    rewards = th.tensor([[1.0], [2.0]])
+    dones = th.tensor([[0.0], [1.0]])
+    targets = model.compute_targets(None, th.zeros(2, 2, dtype=th.long), None, rewards, dones, 0.9)
+    # dim 1 target: max over bins of min over heads at dim 2 -> min([1,5,2],[3,4,9]) = [1,4,2] -> 4
+    #               second sample: min([-1,-2,-3],[-1.5,0,-4]) = [-1.5,-2,-4] -> -1.5
+    # dim 2 target: r + gamma * (1 - done) * max(min([2,8,1],[3,6,7])) = 1 + 0.9 * 6 = 6.4; done -> 2
+    assert th.allclose(targets, th.tensor([[4.0, 6.4], [-1.5, 2.0]]))
+
+
+def test_n_step_discounts_and_truncation_bootstrap():
+    model = make_model()
+    model.q_net_target = TableQ(th.zeros(1, 2, 1, 2), th.tensor([[[10.0, 0.0]]]))
+    # discount from SB3's n-step buffer (gamma**n); dones=0 for a truncated step keeps the bootstrap
+    discounts = th.tensor([[0.5]])
+    targets = model.compute_targets(None, th.zeros(1, 2, dtype=th.long), None, th.ones(1, 1), th.zeros(1, 1), discounts)
+    assert targets[0, 1].item() == pytest.approx(1.0 + 0.5 * 10.0)
+
+
+def test_conservative_terms():
+    q = th.tensor([[[[1.0, 2.0, 3.0]]]])  # (B=1, N=1, H=1, K=3)
+    bins = th.tensor([[2]])
+    q_taken = q[..., 2]
+    cql = make_model(regularizer="cql").conservative_loss(q, bins, q_taken)
+    assert cql.item() == pytest.approx(np.log(np.exp([1, 2, 3]).sum()) - 3.0, rel=1e-5)
+    min_value = make_model(regularizer="min_value", min_q_value=1.0, policy_kwargs={**SMALL["policy_kwargs"], "n_bins": 3})
+    # non-dataset bins 1 and 2 pushed towards 1: ((1-1)^2 + (2-1)^2) / 2
+    assert min_value.conservative_loss(q, bins, q_taken).item() == pytest.approx(0.5)
+    assert make_model(regularizer="none").conservative_loss(q, bins, q_taken).item() == 0.0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"td_loss": "l1"}, ValueError, "mse"),
+        ({"regularizer": "cqll"}, ValueError, "min_value"),
+        ({"policy_kwargs": {"n_bins": 1}}, ValueError, "n_bins"),
+        ({"eta": -1.0}, ValueError, "eta"),
+    ],
+)
+def test_bad_arguments(kwargs, error, match):
+    with pytest.raises(error, match=match):
+        QTransformer("MlpPolicy", "Pendulum-v1", **kwargs)
+
+
+def test_discrete_action_space_is_refused():
+    with pytest.raises(TypeError, match="continuous Box action space"):
+        QTransformer("MlpPolicy", "CartPole-v1")
+
+
+def test_unbounded_box_is_refused():
+    class Unbounded(ContextualProduct):
+        action_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+
+    with pytest.raises(ValueError, match="bounded"):
+        QTransformer("MlpPolicy", Unbounded())
+
+
+def test_nan_reward_is_named():
+    class NaNReward(ContextualProduct):
+        def step(self, action):
+            obs, _, terminated, truncated, info = super().step(action)
+            return obs, float("nan"), terminated, truncated, info
+
+    model = QTransformer("MlpPolicy", NaNReward(), **SMALL)
+    with pytest.raises(ValueError, match="NaN or infinite reward"):
+        model.learn(100)
+
+
+@pytest.mark.parametrize("td_loss", ["mse", "huber"])
+@pytest.mark.parametrize("regularizer", ["cql", "min_value", "none"])
+def test_logger_keys(td_loss, regularizer, tmp_path):
+    model = make_model(td_loss=td_loss, regularizer=regularizer)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(120, log_interval=1)
+    keys = set(model.logger.name_to_value)
+    lines = (tmp_path / "progress.csv").read_text().splitlines()
+    header = set(lines[0].split(","))
+    for key in ["train/loss", "train/td_loss", "train/conservative_loss", "train/q_mean", "train/learning_rate",
+                "rollout/exploration_rate"]:
+        assert key in keys | header
+    assert "rollout/success_rate" not in header  # infos carry no is_success here
+
+
+def test_success_rate_logged_when_infos_carry_it(tmp_path):
+    class WithSuccess(ContextualProduct):
+        def step(self, action):
+            obs, reward, terminated, truncated, info = super().step(action)
+            return obs, reward, terminated, truncated, {"is_success": reward > 0}
+
+    model = QTransformer("MlpPolicy", WithSuccess(), **SMALL)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(120, log_interval=1)
+    assert "rollout/success_rate" in (tmp_path / "progress.csv").read_text().splitlines()[0]
+
+
+def test_exploration_rate_decays_linearly():
+    model = make_model(exploration_initial_eps=1.0, exploration_final_eps=0.1, exploration_fraction=0.5)
+    model.learn(100)
+    assert model.exploration_rate == pytest.approx(0.1)
+    model._current_progress_remaining = 0.75  # 25% of training: halfway through the decay
+    model._on_step()
+    assert model.exploration_rate == pytest.approx(0.55)
+
+
+def test_deterministic_predict_never_explores():
+    model = make_model()
+    model.exploration_rate = 1.0
+    obs = np.array([[1.0], [-1.0]] * 8, np.float32)
+    greedy = model.predict(obs, deterministic=True)[0]
+    for _ in range(5):
+        assert np.array_equal(model.predict(obs, deterministic=True)[0], greedy)
+    explored = np.concatenate([model.predict(obs, deterministic=False)[0] for _ in range(5)])
+    assert len(np.unique(explored, axis=0)) > 2
+    # random actions are bin centres too
+    centres = (2 * np.arange(16) + 1) / 16 - 1
+    assert np.isin(np.round(explored, 5), np.round(centres, 5)).all()
+
+
+def test_solves_contextual_task_that_needs_autoregression():
+    """Reward c * a1 * a2: an independent per-dimension maximiser scores 0 in expectation."""
+    env = ContextualProduct()
+    model = QTransformer(
+        "MlpPolicy",
+        env,
+        learning_rate=1e-3,
+        learning_starts=200,
+        batch_size=64,
+        exploration_fraction=0.3,
+        policy_kwargs={"n_bins": 4, "d_model": 32, "n_heads": 2, "state_net_arch": [32]},
+        seed=0,
+    )
+    model.learn(2500)
+    for context in (-1.0, 1.0):
+        action, _ = model.predict(np.array([context], np.float32), deterministic=True)
+        assert context * action[0] * action[1] == pytest.approx(0.5625)  # best corner: bins at +-0.75
+    # the chosen second dimension flips with the first: Q of dim 2 given a1 = +-0.75
+    with th.no_grad():
+        obs = th.tensor([[1.0], [1.0]])
+        q = model.q_net(obs, th.tensor([[3, 0], [0, 0]]))[:, 1].amin(dim=1)  # (2, K)
+    assert q[0].argmax().item() == 3 and q[1].argmax().item() == 0
