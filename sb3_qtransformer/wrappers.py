@@ -24,7 +24,9 @@ class NoisyReward(gym.Wrapper):
     :param aggregate: how readings are combined: "median" (robust) or "mean"
     """
 
-    def __init__(self, env: gym.Env, mean: float = 0.0, std: float = 1.0, n_samples: int = 1, aggregate: str = "median"):
+    def __init__(
+        self, env: gym.Env, mean: float = 0.0, std: float = 1.0, n_samples: int = 1, aggregate: str = "median"
+    ):
         super().__init__(env)
         if not np.isfinite(mean):
             raise ValueError(f"NoisyReward: mean must be finite, got {mean}")
@@ -82,4 +84,3 @@ class EpisodeSuccess(gym.Wrapper):
         if terminated or truncated:
             info["is_success"] = self._succeeded
         return obs, reward, terminated, truncated, info
-

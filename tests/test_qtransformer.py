@@ -63,7 +63,9 @@ def test_conservative_terms():
     q_taken = q[..., 2]
     cql = make_model(regularizer="cql").conservative_loss(q, bins, q_taken)
     assert cql.item() == pytest.approx(np.log(np.exp([1, 2, 3]).sum()) - 3.0, rel=1e-5)
-    min_value = make_model(regularizer="min_value", min_q_value=1.0, policy_kwargs={**SMALL["policy_kwargs"], "n_bins": 3})
+    min_value = make_model(
+        regularizer="min_value", min_q_value=1.0, policy_kwargs={**SMALL["policy_kwargs"], "n_bins": 3}
+    )
     # non-dataset bins 1 and 2 pushed towards 1: ((1-1)^2 + (2-1)^2) / 2
     assert min_value.conservative_loss(q, bins, q_taken).item() == pytest.approx(0.5)
     assert make_model(regularizer="none").conservative_loss(q, bins, q_taken).item() == 0.0
@@ -116,8 +118,14 @@ def test_logger_keys(td_loss, regularizer, tmp_path):
     keys = set(model.logger.name_to_value)
     lines = (tmp_path / "progress.csv").read_text().splitlines()
     header = set(lines[0].split(","))
-    for key in ["train/loss", "train/td_loss", "train/conservative_loss", "train/q_mean", "train/learning_rate",
-                "rollout/exploration_rate"]:
+    for key in [
+        "train/loss",
+        "train/td_loss",
+        "train/conservative_loss",
+        "train/q_mean",
+        "train/learning_rate",
+        "rollout/exploration_rate",
+    ]:
         assert key in keys | header
     assert "rollout/success_rate" not in header  # infos carry no is_success here
 
@@ -125,7 +133,7 @@ def test_logger_keys(td_loss, regularizer, tmp_path):
 def test_success_rate_logged_when_infos_carry_it(tmp_path):
     class WithSuccess(ContextualProduct):
         def step(self, action):
-            obs, reward, terminated, truncated, info = super().step(action)
+            obs, reward, terminated, truncated, _info = super().step(action)
             return obs, reward, terminated, truncated, {"is_success": reward > 0}
 
     model = QTransformer("MlpPolicy", WithSuccess(), **SMALL)

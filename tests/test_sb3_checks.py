@@ -155,7 +155,9 @@ def test_deterministic_training():
 
 
 def test_train_eval_mode():
-    model = QTransformer("MlpPolicy", "Pendulum-v1", **{**SMALL, "policy_kwargs": {**SMALL["policy_kwargs"], "dropout": 0.5}})
+    model = QTransformer(
+        "MlpPolicy", "Pendulum-v1", **{**SMALL, "policy_kwargs": {**SMALL["policy_kwargs"], "dropout": 0.5}}
+    )
     model.policy.set_training_mode(True)
     assert model.q_net.training and not model.q_net_target.training
     obs = np.ones((8, 3), np.float32)

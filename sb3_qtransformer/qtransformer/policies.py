@@ -152,9 +152,7 @@ class QTransformerNetwork(BasePolicy):
         self.register_buffer("dim_offsets", th.arange(max(self.n_dims - 1, 1)) * n_bins, persistent=False)
         self.position_embedding = nn.Parameter(th.zeros(self.n_dims, d_model))
         nn.init.normal_(self.position_embedding, std=0.02)
-        self.blocks = nn.ModuleList(
-            [TransformerBlock(d_model, n_heads, ff_mult, dropout) for _ in range(n_layers)]
-        )
+        self.blocks = nn.ModuleList([TransformerBlock(d_model, n_heads, ff_mult, dropout) for _ in range(n_layers)])
         self.ln_final = nn.LayerNorm(d_model)
         self.advantage_head = nn.Linear(d_model, n_q_heads * n_bins)
         self.value_head = nn.Linear(d_model, n_q_heads) if dueling else None
