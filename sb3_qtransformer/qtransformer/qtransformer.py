@@ -191,7 +191,8 @@ class QTransformer(OffPolicyAlgorithm):
             )
         if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
             raise ValueError(
-                f"QTransformer needs a bounded Box action space (finite low and high) to place its bins, got {action_space}"
+                "QTransformer needs a bounded Box action space (finite low and high) to place its bins, "
+                f"got {action_space}"
             )
 
     def _setup_model(self) -> None:
