@@ -2,6 +2,7 @@
 
 import csv
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +38,7 @@ class EvalCSVCallback(EvalCallback):
         verbose: int = 0,
         **kwargs,
     ):
+        kwargs.setdefault("log_path", str(Path(csv_path).parent))  # SB3's evaluations.npz beside the CSV
         super().__init__(
             eval_env,
             eval_freq=max(eval_freq // n_envs, 1),
@@ -50,7 +52,9 @@ class EvalCSVCallback(EvalCallback):
         self._start = time.perf_counter()
 
     def _init_callback(self) -> None:
-        super()._init_callback()
+        with warnings.catch_warnings():  # a DummyVecEnv evaluating a SubprocVecEnv's policy is intended
+            warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
+            super()._init_callback()
         self.csv_path.parent.mkdir(parents=True, exist_ok=True)
         if not self.csv_path.exists():
             with self.csv_path.open("w", newline="") as f:
@@ -61,6 +65,16 @@ class EvalCSVCallback(EvalCallback):
         if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
             self.write_row()
         return continue_training
+
+    def evaluate_now(self) -> dict[str, float]:
+        """Run one evaluation immediately (e.g. at the end of training) and record it."""
+        eval_freq, n_calls = self.eval_freq, self.n_calls
+        self.eval_freq, self.n_calls = 1, 0
+        try:
+            EvalCallback._on_step(self)
+        finally:
+            self.eval_freq, self.n_calls = eval_freq, n_calls
+        return self.write_row()
 
     def write_row(self) -> dict[str, float]:
         """Append the last evaluation to the CSV file and return it."""

@@ -103,9 +103,7 @@ class LRScheduleCallback(BaseCallback):
         self.schedule: AgentLRSchedule | None = None
 
     def _on_training_start(self) -> None:
-        base_lr = self.model.lr_schedule(1.0)
-        if isinstance(self.model.lr_schedule, AgentLRSchedule):  # resumed run: keep the original base
-            base_lr = self.model.lr_schedule.base_lr
+        base_lr = self.model.lr_schedule(1.0)  # every schedule here starts at multiplier 1
         self.schedule = AgentLRSchedule(self.name, base_lr, self.n_agents or self.model.n_envs)
         self.model.lr_schedule = self.schedule
         if self.verbose:

@@ -18,7 +18,7 @@ def test_paper_tasks_make_and_step(task):
     env = gym.make(env_id(task))
     obs, _ = env.reset(seed=0)
     assert obs.shape == (39,) and env.action_space.shape == (4,)
-    _, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    _, reward, _terminated, _truncated, info = env.step(env.action_space.sample())
     assert np.isfinite(reward) and "success" in info
     env.close()
 
@@ -26,7 +26,7 @@ def test_paper_tasks_make_and_step(task):
 def test_is_success_at_episode_end():
     env = gym.make("MetaWorld/reach-v3")
     env.reset(seed=0)
-    for step in range(500):
+    for step in range(500):  # noqa: B007 (checked after the loop)
         *_, terminated, truncated, info = env.step(env.action_space.sample())
         if terminated or truncated:
             break

@@ -27,7 +27,7 @@ def rewards_of(env, n, seed=0):
     env.reset(seed=seed)
     out = []
     for _ in range(n):
-        _, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        _, reward, terminated, truncated, _info = env.step(env.action_space.sample())
         out.append(reward)
         if terminated or truncated:
             env.reset()

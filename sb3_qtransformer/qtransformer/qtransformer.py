@@ -166,7 +166,8 @@ class QTransformer(OffPolicyAlgorithm):
             supported_action_spaces=None,  # checked below with a clearer message
             support_multi_env=True,
         )
-        self._check_action_space(self.action_space)  # envs given by id
+        if env is not None:  # load() builds the model without an env first
+            self._check_action_space(self.action_space)  # envs given by id
         self.exploration_initial_eps = exploration_initial_eps
         self.exploration_final_eps = exploration_final_eps
         self.exploration_fraction = exploration_fraction

@@ -1,0 +1,88 @@
+"""``sb3-qtransformer``: the command line.
+
+sb3-qtransformer train --task door-unlock-v3 --agents 4 --lr-schedule linear --noise-std 1 --robust
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+import yaml
+
+from sb3_qtransformer.schedules import SCHEDULES
+
+
+def parse_hyperparams(pairs: list[str]) -> dict:
+    """``["batch_size=128", "policy_kwargs={d_model: 32}"]`` -> dict, values read as YAML."""
+    params = {}
+    for pair in pairs:
+        if "=" not in pair:
+            raise SystemExit(f"--hyperparams expects key=value, got {pair!r}")
+        key, value = pair.split("=", 1)
+        params[key.strip()] = yaml.safe_load(value)
+    return params
+
+
+def add_train_parser(sub) -> None:
+    p = sub.add_parser("train", help="train QTransformer on a MetaWorld task (DQT with --agents > 1)")
+    p.add_argument("--task", default="door-unlock-v3", help="MetaWorld v3 task (default: door-unlock-v3)")
+    p.add_argument("--agents", type=int, default=1, help="parallel agents, one SubprocVecEnv worker each")
+    p.add_argument("--lr-schedule", choices=SCHEDULES, default=None, help="LR schedule of section 4.2")
+    p.add_argument("--noise-mean", type=float, default=0.0, help="mean of the reward noise (mu)")
+    p.add_argument("--noise-std", type=float, default=0.0, help="standard deviation of the reward noise (sigma)")
+    p.add_argument("--robust", action="store_true", help="median of 100 noisy readings (eq. 14-15)")
+    p.add_argument("--timesteps", type=int, default=20_000, help="env steps of all agents together")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, default=None, help="run folder (default: runs/<task>-n<agents>-s<seed>)")
+    p.add_argument("--eval-freq", type=int, default=5_000, help="evaluate every this many env steps")
+    p.add_argument("--eval-episodes", type=int, default=10, help="deterministic episodes per evaluation")
+    p.add_argument("--device", default="auto")
+    p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="QTransformer kwargs")
+    p.add_argument("--no-resume", action="store_true", help="start afresh even if the folder holds a run")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from sb3_qtransformer.run import RunConfig, summary_line, train_run
+
+    try:
+        config = RunConfig(
+            task=args.task,
+            agents=args.agents,
+            lr_schedule=args.lr_schedule,
+            noise_mean=args.noise_mean,
+            noise_std=args.noise_std,
+            robust=args.robust,
+            timesteps=args.timesteps,
+            seed=args.seed,
+            eval_freq=args.eval_freq,
+            eval_episodes=args.eval_episodes,
+            device=args.device,
+            hyperparams=parse_hyperparams(args.hyperparams),
+        )
+    except ValueError as error:
+        print(f"sb3-qtransformer train: {error}", file=sys.stderr)
+        return 2
+    out = args.out or Path("runs") / f"{config.task}-n{config.agents}-s{config.seed}"
+    summary = train_run(config, out, progress_bar=not args.no_progress, resume=not args.no_resume, verbose=1)
+    print(summary_line(summary, out))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sb3-qtransformer", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_train_parser(sub)
+    return parser
+
+
+COMMANDS = {"train": cmd_train}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return COMMANDS[args.command](args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

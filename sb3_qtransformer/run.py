@@ -1,0 +1,178 @@
+"""One training run of the paper's setup: n agents on a MetaWorld task, an LR schedule, reward noise,
+periodic deterministic evaluation, checkpoints to resume from, and plain result files.
+
+Files written to the run folder:
+
+- ``config.json``: the resolved configuration, package versions
+- ``eval.csv``: step, mean_reward, std_reward, success_rate, wall_time_s (clean reward, no noise)
+- ``model.zip``: the latest checkpoint (saved after every evaluation and at the end)
+- ``summary.json``: final success rate and reward, steps, wall time, steps/s
+"""
+
+import csv
+import dataclasses
+import json
+import platform
+import time
+from dataclasses import dataclass, field
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_qtransformer.envs import check_task, make_agents
+from sb3_qtransformer.evaluation import CSV_FIELDS, EvalCSVCallback
+from sb3_qtransformer.qtransformer import QTransformer
+from sb3_qtransformer.schedules import LRScheduleCallback, check_schedule_name
+
+PACKAGES = ("sb3-qtransformer", "stable-baselines3", "torch", "gymnasium", "metaworld", "numpy")
+
+
+@dataclass
+class RunConfig:
+    """What one run trains. ``hyperparams`` are ``QTransformer`` keyword arguments."""
+
+    task: str = "door-unlock-v3"
+    agents: int = 1
+    lr_schedule: str | None = None
+    noise_mean: float = 0.0
+    noise_std: float = 0.0
+    robust: bool = False
+    n_samples: int = 100
+    timesteps: int = 300_000
+    seed: int = 0
+    eval_freq: int = 10_000
+    eval_episodes: int = 10
+    device: str = "auto"
+    hyperparams: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.task = check_task(self.task)
+        if self.lr_schedule is not None:
+            check_schedule_name(self.lr_schedule)
+        for name in ("agents", "timesteps", "eval_freq", "eval_episodes", "n_samples"):
+            value = getattr(self, name)
+            if int(value) != value or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value}")
+        if self.noise_std < 0:
+            raise ValueError(f"noise_std must be >= 0, got {self.noise_std}")
+
+
+def package_versions() -> dict[str, str]:
+    found = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            found[name] = version(name)
+        except PackageNotFoundError:
+            found[name] = "not installed"
+    return found
+
+
+class SaveLatest(BaseCallback):
+    """Save the model to ``path`` (called after each evaluation)."""
+
+    def __init__(self, path: Path):
+        super().__init__()
+        self.path = path
+
+    def _on_step(self) -> bool:
+        self.model.save(self.path)
+        return True
+
+
+def _drop_rows_after(csv_path: Path, step: int) -> None:
+    """On resume, forget evaluations newer than the checkpoint (they will be redone)."""
+    if not csv_path.exists():
+        return
+    with csv_path.open() as f:
+        rows = [row for row in csv.DictReader(f) if int(float(row["step"])) <= step]
+    with csv_path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=CSV_FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def train_run(
+    config: RunConfig, out_dir: str | Path, progress_bar: bool = False, resume: bool = True, verbose: int = 0
+) -> dict[str, Any]:
+    """Train QTransformer as ``config`` says, writing result files to ``out_dir``; return the summary.
+
+    With ``resume`` (default), a folder holding a finished run is left as it is and one holding a
+    checkpoint goes on from it (weights, optimizer, step count; the replay buffer starts empty).
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    summary_path, model_path, csv_path = out / "summary.json", out / "model.zip", out / "eval.csv"
+    if resume and summary_path.exists():
+        return json.loads(summary_path.read_text())
+    (out / "config.json").write_text(
+        json.dumps({"config": dataclasses.asdict(config), "versions": package_versions()}, indent=2, default=str)
+    )
+
+    env = make_agents(
+        config.task,
+        config.agents,
+        seed=config.seed,
+        noise_mean=config.noise_mean,
+        noise_std=config.noise_std,
+        robust=config.robust,
+        n_samples=config.n_samples,
+    )
+    eval_env = make_agents(config.task, 1, seed=config.seed + 10_000)  # clean reward: what the task pays
+    try:
+        if resume and model_path.exists():
+            model = QTransformer.load(model_path, env=env, device=config.device)
+            _drop_rows_after(csv_path, model.num_timesteps)
+            if verbose:
+                print(f"resuming {out} from step {model.num_timesteps}")
+        else:
+            csv_path.unlink(missing_ok=True)
+            model = QTransformer("MlpPolicy", env, seed=config.seed, device=config.device, **config.hyperparams)
+        evaluation = EvalCSVCallback(
+            eval_env,
+            csv_path,
+            eval_freq=config.eval_freq,
+            n_eval_episodes=config.eval_episodes,
+            n_envs=config.agents,
+            callback_after_eval=SaveLatest(model_path),
+        )
+        callbacks: list[BaseCallback] = [evaluation]
+        if config.lr_schedule is not None:
+            callbacks.append(LRScheduleCallback(config.lr_schedule, n_agents=config.agents))
+        start_step, start = model.num_timesteps, time.perf_counter()
+        remaining = config.timesteps - model.num_timesteps
+        if remaining > 0:
+            model.learn(remaining, callback=callbacks, reset_num_timesteps=False, progress_bar=progress_bar)
+        else:
+            evaluation.init_callback(model)
+        wall = time.perf_counter() - start
+        if not evaluation.rows or evaluation.rows[-1]["step"] != model.num_timesteps:
+            evaluation.evaluate_now()  # the final evaluation, at the last step
+        model.save(model_path)
+    finally:
+        env.close()
+        eval_env.close()
+
+    final = evaluation.rows[-1]
+    summary = {
+        "task": config.task,
+        "agents": config.agents,
+        "steps": model.num_timesteps,
+        "final_success_rate": final["success_rate"],
+        "final_mean_reward": final["mean_reward"],
+        "wall_time_s": round(wall, 1),
+        "steps_per_s": round((model.num_timesteps - start_step) / max(wall, 1e-9), 1),
+        "torch_threads": th.get_num_threads(),
+    }
+    summary_path.write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def summary_line(summary: dict[str, Any], out_dir: str | Path) -> str:
+    return (
+        f"{summary['task']} | {summary['agents']} agent(s) | {summary['steps']} steps in {summary['wall_time_s']:.0f}s "
+        f"({summary['steps_per_s']:.0f} steps/s) | final success rate {summary['final_success_rate']:.2f}, "
+        f"mean reward {summary['final_mean_reward']:.1f} | saved to {out_dir}"
+    )

@@ -1,0 +1,79 @@
+import json
+import math
+import shutil
+import subprocess
+
+import pandas as pd
+import pytest
+
+from sb3_qtransformer import QTransformer
+from sb3_qtransformer.cli import main
+
+TINY = [
+    "--eval-episodes",
+    "1",
+    "--no-progress",
+    "--hyperparams",
+    "learning_starts=100",
+    "batch_size=32",
+    "policy_kwargs={n_bins: 16, d_model: 16, n_heads: 2, state_net_arch: [32]}",
+]
+
+
+def test_train_end_to_end_then_resume(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["train", "--task", "door-unlock-v3", "--timesteps", "300", "--eval-freq", "150", "--out", str(out)]
+    assert main(args + TINY) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    assert line.startswith("door-unlock-v3 | 1 agent(s) | 300 steps") and "final success rate" in line
+    evals = pd.read_csv(out / "eval.csv")
+    assert evals["step"].tolist() == [150, 300]
+    assert set(evals.columns) >= {"step", "mean_reward", "success_rate"}
+    assert evals["success_rate"].between(0, 1).all()
+    config = json.loads((out / "config.json").read_text())
+    assert config["config"]["task"] == "door-unlock-v3" and "torch" in config["versions"]
+    assert QTransformer.load(out / "model.zip").num_timesteps == 300
+
+    # a finished run is left alone
+    mtime = (out / "model.zip").stat().st_mtime
+    assert main(args + TINY) == 0
+    assert (out / "model.zip").stat().st_mtime == mtime
+
+    # an interrupted run goes on from its checkpoint
+    (out / "summary.json").unlink()
+    args[args.index("300")] = "450"
+    assert main(args + TINY) == 0
+    assert pd.read_csv(out / "eval.csv")["step"].tolist() == [150, 300, 450]
+    assert json.loads((out / "summary.json").read_text())["steps"] == 450
+
+
+def test_train_agents_schedule_noise_robust(tmp_path):
+    out = tmp_path / "dqt"
+    args = ["train", "--agents", "2", "--lr-schedule", "log_curve", "--noise-std", "1", "--robust"]
+    args += ["--timesteps", "300", "--eval-freq", "300", "--out", str(out)]
+    assert main(args + TINY) == 0
+    config = json.loads((out / "config.json").read_text())["config"]
+    assert config["agents"] == 2 and config["robust"] and config["lr_schedule"] == "log_curve"
+    model = QTransformer.load(out / "model.zip")
+    # the saved optimizer ends at the log_curve rate for n = 2 at t = T (the last update's progress)
+    final_lr = model.policy.optimizer.param_groups[0]["lr"]
+    assert final_lr == pytest.approx(3e-4 / (1 + math.log(2)), rel=1e-6)
+    shutil.rmtree(out)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--task", "door-unlok-v3"], "door-unlock-v3"),
+        (["--agents", "0"], "agents"),
+        (["--noise-std", "-1"], "noise_std"),
+    ],
+)
+def test_train_bad_arguments(args, message, capsys):
+    assert main(["train", *args]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_console_script_installed():
+    result = subprocess.run(["sb3-qtransformer", "train", "--help"], capture_output=True, text=True, check=True)
+    assert "--lr-schedule" in result.stdout and "linear_log_n" in result.stdout
