@@ -69,14 +69,46 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_evaluate_parser(sub) -> None:
+    p = sub.add_parser("evaluate", help="success rate and mean reward of a saved model (train, zoo or .zip)")
+    p.add_argument("path", type=Path, help="model .zip, a `train` run folder or an rl-zoo3 run folder")
+    p.add_argument("--env", default=None, help="env id or MetaWorld task (read from the zoo folder if omitted)")
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--stochastic", action="store_true", help="epsilon-greedy instead of greedy actions")
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    import json
+
+    from sb3_qtransformer.evaluation import evaluate_model
+
+    path, env = args.path, args.env
+    config_file = path / "config.json" if path.is_dir() else None
+    if config_file is not None and config_file.exists():  # a `sb3-qtransformer train` run folder
+        env = env or json.loads(config_file.read_text())["config"]["task"]
+        path = path / "model.zip"
+    try:
+        result = evaluate_model(path, env, n_episodes=args.episodes, seed=args.seed, deterministic=not args.stochastic)
+    except (FileNotFoundError, ValueError) as error:
+        print(f"sb3-qtransformer evaluate: {error}", file=sys.stderr)
+        return 2
+    print(
+        f"{result['env']}: success rate {result['success_rate']:.2f} over {result['episodes']} episodes, "
+        f"mean reward {result['mean_reward']:.1f} +- {result['std_reward']:.1f} ({result['model']})"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sb3-qtransformer", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     add_train_parser(sub)
+    add_evaluate_parser(sub)
     return parser
 
 
-COMMANDS = {"train": cmd_train}
+COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate}
 
 
 def main(argv: list[str] | None = None) -> int:

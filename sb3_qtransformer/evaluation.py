@@ -91,3 +91,87 @@ class EvalCSVCallback(EvalCallback):
         with self.csv_path.open("a", newline="") as f:
             csv.writer(f).writerow([row[k] for k in CSV_FIELDS])
         return row
+
+
+def find_model(path: str | Path) -> tuple[Path, str | None]:
+    """Resolve a model file and, for an rl-zoo3 run folder, the env id it was trained on.
+
+    ``path`` may be a ``.zip`` file or a zoo run folder (``logs/qtransformer/<env>_<n>``), where
+    ``best_model.zip`` is taken if present, else ``<env>.zip``.
+    """
+    import yaml
+
+    path = Path(path)
+    if path.is_file():
+        folder, model_file = path.parent, path
+    elif path.is_dir():
+        folder, model_file = path, path / "best_model.zip"
+    else:
+        raise FileNotFoundError(f"No model at {path}")
+    env_id = None
+    for args_file in folder.glob("*/args.yml"):
+        with args_file.open() as f:
+            env_id = dict(yaml.load(f, Loader=yaml.UnsafeLoader)).get("env")
+        if not model_file.exists():
+            model_file = folder / f"{args_file.parent.name}.zip"
+    if not model_file.exists():
+        raise FileNotFoundError(f"No best_model.zip or <env>.zip in {folder}")
+    return model_file, env_id
+
+
+def evaluate_model(
+    path: str | Path, env_id: str | None = None, n_episodes: int = 10, seed: int = 0, deterministic: bool = True
+) -> dict[str, float]:
+    """Success rate and mean reward of a saved QTransformer (from ``train``, the zoo, or ``model.save``).
+
+    :param path: model ``.zip`` or rl-zoo3 run folder
+    :param env_id: gymnasium id or MetaWorld task; read from the zoo's ``args.yml`` when omitted
+    :param n_episodes: evaluation episodes
+    :param seed: seed of the evaluation env
+    :param deterministic: greedy actions (no exploration)
+    """
+    import gymnasium as gym
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from sb3_qtransformer.envs import TASKS, make_agents
+    from sb3_qtransformer.qtransformer import QTransformer
+
+    model_file, zoo_env = find_model(path)
+    env_id = env_id or zoo_env
+    if env_id is None:
+        raise ValueError(f"Give the env id or MetaWorld task to evaluate {model_file} on (--env)")
+    if env_id.removeprefix("MetaWorld/") in TASKS:
+        env = make_agents(env_id, 1, seed=seed)
+    else:
+        env = make_vec_env(gym.make, env_kwargs={"id": env_id}, seed=seed)
+    stats = model_file.parent / Path(str(env_id).replace("/", "-")) / "vecnormalize.pkl"
+    if stats.exists():  # zoo runs with `normalize: true`
+        env = VecNormalize.load(str(stats), env)
+        env.training, env.norm_reward = False, False
+    model = QTransformer.load(model_file, env=env)
+    successes: list[bool] = []
+
+    def record_success(locals_: dict, _globals: dict) -> None:
+        if locals_["done"] and "is_success" in locals_["info"]:
+            successes.append(bool(locals_["info"]["is_success"]))
+
+    rewards, _ = evaluate_policy(
+        model,
+        env,
+        n_eval_episodes=n_episodes,
+        deterministic=deterministic,
+        return_episode_rewards=True,
+        callback=record_success,
+        warn=False,
+    )
+    env.close()
+    return {
+        "model": str(model_file),
+        "env": env_id,
+        "episodes": n_episodes,
+        "success_rate": float(np.mean(successes)) if successes else float("nan"),
+        "mean_reward": float(np.mean(rewards)),
+        "std_reward": float(np.std(rewards)),
+    }
