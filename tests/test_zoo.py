@@ -112,7 +112,7 @@ def test_yaml_env_kwargs_reach_the_eval_env(tmp_path):
     config.write_text(
         yaml.safe_dump(
             {"MetaWorld/reach-v3": {"n_timesteps": 100, "policy": "MlpPolicy", "env_kwargs": {"max_episode_steps": 50}}}
-        )  # fmt: skip
+        )
     )
     manager = QTExperimentManager(
         argparse.Namespace(), "qtransformer", "MetaWorld/reach-v3", str(tmp_path), config=str(config), eval_freq=100
