@@ -100,15 +100,50 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_study_parser(sub) -> None:
+    study = sub.add_parser("study", help="the paper's studies: run a config's grid, then report")
+    actions = study.add_subparsers(dest="action", required=True)
+    run = actions.add_parser("run", help="run every cell and seed of a study config (resumable)")
+    run.add_argument("config", type=Path, help="study config, e.g. zoo_configs/noise_fixed_mean.yml")
+    run.add_argument("--budget", default="smoke", help="smoke (CI-sized), reduced, or paper")
+    run.add_argument("--out", type=Path, default=None, help="results folder (default: studies/<name>-<budget>)")
+    run.add_argument("--workers", type=int, default=1, help="local worker processes")
+    run.add_argument("--storage", default=None, help="Optuna storage shared by workers on many machines")
+    report = actions.add_parser("report", help="figures (PNG) and AUC table (CSV, Markdown) of a results folder")
+    report.add_argument("out", type=Path)
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    from sb3_qtransformer.experiments import load_study, report, run_study
+
+    try:
+        if args.action == "report":
+            written = report(args.out)
+            print("\n".join(f"wrote {path}" for path in written.values()))
+            print(written["auc_md"].read_text())
+            return 0
+        out = args.out or Path("studies") / f"{load_study(args.config).name}-{args.budget}"
+        result = run_study(args.config, args.budget, out, workers=args.workers, storage=args.storage)
+    except (FileNotFoundError, ValueError) as error:
+        print(f"sb3-qtransformer study {args.action}: {error}", file=sys.stderr)
+        return 2
+    print(
+        f"{len(result['done'])} runs done ({len(result['ran'])} now), {len(result['failed'])} failed, "
+        f"{len(result['pending'])} pending, in {out}"
+    )
+    return 1 if result["failed"] else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sb3-qtransformer", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     add_train_parser(sub)
     add_evaluate_parser(sub)
+    add_study_parser(sub)
     return parser
 
 
-COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate}
+COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "study": cmd_study}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,106 @@
+"""Study config files (``zoo_configs/*.yml``) and their expansion into cells.
+
+A study config::
+
+    name: lr_schedules_agents
+    description: Fig. 2 ...
+    base: {task: door-unlock-v3, hyperparams: {...}}   # RunConfig fields shared by all cells
+    grid: {lr_schedule: [linear, log_curve], agents: [1, 4]}   # RunConfig fields to cross
+    budgets:
+      smoke: {timesteps: 400, seeds: 1, eval_freq: 200, eval_episodes: 1, hyperparams: {...}}
+      paper: {timesteps: 300000, seeds: 6, eval_freq: 10000, eval_episodes: 10}
+    figure: {kind: curves, panels: lr_schedule, lines: agents}
+
+``hyperparams`` are QTransformer keyword arguments, the keys of ``hyperparams/qtransformer.yml``;
+a budget's ``hyperparams`` are merged over the base ones.
+"""
+
+import dataclasses
+import itertools
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sb3_qtransformer.run import RunConfig
+
+RUN_FIELDS = {f.name for f in dataclasses.fields(RunConfig)}
+BUDGET_KEYS = (RUN_FIELDS - {"seed"}) | {"seeds"}  # steps, seeds, eval settings; may also move the task
+FIGURE_KINDS = ("curves", "auc")
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run of a study: a grid point and a seed."""
+
+    params: tuple[tuple[str, Any], ...]  # the grid values, in grid order
+    seed: int
+    config: RunConfig = field(compare=False, hash=False)
+
+    @property
+    def key(self) -> str:
+        """Folder-safe name of the grid point, e.g. ``lr_schedule-linear__agents-4``."""
+        return "__".join(f"{name}-{value}" for name, value in self.params)
+
+    @property
+    def run_id(self) -> str:
+        return f"{self.key}/seed{self.seed}"
+
+
+@dataclass
+class StudyConfig:
+    name: str
+    grid: dict[str, list[Any]]
+    budgets: dict[str, dict[str, Any]]
+    base: dict[str, Any] = field(default_factory=dict)
+    figure: dict[str, Any] = field(default_factory=dict)
+    description: str = ""
+    path: Path | None = None
+
+    def __post_init__(self) -> None:
+        for name, values in self.grid.items():
+            if name not in RUN_FIELDS or name in ("seed", "hyperparams"):
+                raise ValueError(f"{self.name}: unknown grid axis {name!r}; choose among {sorted(RUN_FIELDS)}")
+            if not isinstance(values, list) or not values:
+                raise ValueError(f"{self.name}: grid axis {name!r} needs a non-empty list of values")
+        unknown = set(self.base) - RUN_FIELDS
+        if unknown:
+            raise ValueError(f"{self.name}: unknown base keys {sorted(unknown)}; choose among {sorted(RUN_FIELDS)}")
+        for budget, values in self.budgets.items():
+            if set(values) & set(self.grid):
+                raise ValueError(
+                    f"{self.name}: budget {budget!r} may not set grid axes {sorted(set(values) & set(self.grid))}"
+                )
+            if set(values) - BUDGET_KEYS:
+                raise ValueError(f"{self.name}: budget {budget!r} has unknown keys {sorted(set(values) - BUDGET_KEYS)}")
+        kind = self.figure.get("kind", "curves")
+        if kind not in FIGURE_KINDS:
+            raise ValueError(f"{self.name}: figure kind {kind!r} unknown; choose one of {FIGURE_KINDS}")
+
+    def expand(self, budget: str) -> list[Cell]:
+        """Every grid point x seed at ``budget`` (``smoke``, ``paper``, ...), as validated RunConfigs."""
+        if budget not in self.budgets:
+            raise ValueError(f"{self.name}: unknown budget {budget!r}; choose one of {sorted(self.budgets)}")
+        scale = dict(self.budgets[budget])
+        seeds = int(scale.pop("seeds", 1))
+        hyperparams = {**self.base.get("hyperparams", {}), **scale.pop("hyperparams", {})}
+        names = list(self.grid)
+        cells = []
+        for values in itertools.product(*(self.grid[name] for name in names)):
+            params = tuple(zip(names, values, strict=True))
+            for seed in range(seeds):
+                config = RunConfig(**{**self.base, **scale, **dict(params), "seed": seed, "hyperparams": hyperparams})
+                cells.append(Cell(params, seed, config))
+        return cells
+
+
+def load_study(path: str | Path) -> StudyConfig:
+    """Read a study config file."""
+    path = Path(path)
+    with path.open() as f:
+        data = yaml.safe_load(f)
+    if not isinstance(data, dict) or "grid" not in data or "budgets" not in data:
+        raise ValueError(f"{path}: a study config needs at least `grid` and `budgets`")
+    data.setdefault("name", path.stem)
+    return StudyConfig(**data, path=path)

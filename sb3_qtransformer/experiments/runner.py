@@ -1,0 +1,212 @@
+"""Run a study: every cell and seed, resumable, over K local processes or many machines.
+
+The work queue is Optuna's: a study whose ``GridSampler`` walks the list of runs. Its storage is a
+journal file in the output folder by default (K processes on one machine), or any Optuna storage URL
+(PostgreSQL/MySQL with heartbeats, so a crashed machine's run is retried) shared by workers on many
+machines, which then need the output folder on a shared file system. Each trial trains one run
+with :func:`sb3_qtransformer.run.train_run` and returns the AUC of its success curve.
+
+Resume: a run with a ``summary.json`` is done and never redone; a run with a checkpoint goes on from
+it; a failed run (its traceback in ``error.txt``) is retried when the study is run again.
+"""
+
+import multiprocessing
+import os
+import socket
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+import optuna
+import yaml
+from tqdm.auto import tqdm
+
+from sb3_qtransformer.experiments.config import Cell, StudyConfig, load_study
+from sb3_qtransformer.experiments.report import auc_of_run
+from sb3_qtransformer.run import train_run
+
+RUNS = "runs"
+STATES_DONE = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL)
+
+
+def make_storage(storage: str | None, out: Path) -> optuna.storages.BaseStorage:
+    """Optuna storage: a journal file by default, ``*.log`` journal files, or an RDB URL with heartbeats."""
+    if storage is None or storage.endswith(".log"):
+        path = out / "study.log" if storage is None else Path(storage)
+        return optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(path)))
+    if storage.startswith("redis://"):
+        return optuna.storages.JournalStorage(optuna.storages.journal.JournalRedisBackend(storage))
+    return optuna.storages.RDBStorage(
+        storage,
+        heartbeat_interval=60,
+        grace_period=180,
+        failed_trial_callback=optuna.storages.RetryFailedTrialCallback(max_retry=2),
+    )
+
+
+def _run_dir(out: Path, cell: Cell) -> Path:
+    return out / RUNS / cell.run_id
+
+
+class _Study:
+    """The Optuna study of one (config, budget, output folder), and what remains to do in it."""
+
+    def __init__(self, config: StudyConfig, budget: str, out: Path, storage: str | None):
+        self.config, self.budget, self.out = config, budget, out
+        self.cells = {cell.run_id: cell for cell in config.expand(budget)}
+        self.run_ids = list(self.cells)
+        self.sampler = optuna.samplers.GridSampler({"run_id": self.run_ids}, seed=0)
+        self.study = optuna.create_study(
+            study_name=f"{config.name}-{budget}",
+            storage=make_storage(storage, out),
+            sampler=self.sampler,
+            direction="maximize",
+            load_if_exists=True,
+        )
+
+    def trials_by_run(self) -> dict[str, list[optuna.trial.FrozenTrial]]:
+        by_run: dict[str, list[optuna.trial.FrozenTrial]] = {run_id: [] for run_id in self.run_ids}
+        for trial in self.study.get_trials(deepcopy=False):
+            run_id = trial.params.get("run_id") or trial.system_attrs.get("fixed_params", {}).get("run_id")
+            if run_id is None and "grid_id" in trial.system_attrs:
+                run_id = self.run_ids[trial.system_attrs["grid_id"]]
+            if run_id in by_run:
+                by_run[run_id].append(trial)
+        return by_run
+
+    def work_left(self) -> bool:
+        """An untouched grid point or an enqueued retry remains."""
+        for trials in self.trials_by_run().values():
+            if not trials or any(t.state == optuna.trial.TrialState.WAITING for t in trials):
+                return True
+        return False
+
+    def enqueue_retries(self, stale_running: bool) -> list[str]:
+        """Enqueue runs that failed (or, with a private journal, were left running by a dead process)."""
+        retried = []
+        for run_id, trials in self.trials_by_run().items():
+            if not trials or (self.out / RUNS / run_id / "summary.json").exists():
+                continue
+            states = {t.state for t in trials}
+            if optuna.trial.TrialState.WAITING in states or optuna.trial.TrialState.COMPLETE in states:
+                continue
+            if states <= {optuna.trial.TrialState.FAIL} or stale_running:
+                self.study.enqueue_trial({"run_id": run_id})
+                retried.append(run_id)
+        return retried
+
+    def objective(self, trial: optuna.Trial) -> float:
+        run_id = trial.suggest_categorical("run_id", self.run_ids)
+        run_dir = _run_dir(self.out, self.cells[run_id])
+        trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")
+        try:
+            train_run(self.cells[run_id].config, run_dir)
+        except Exception as error:
+            run_dir.mkdir(parents=True, exist_ok=True)
+            (run_dir / "error.txt").write_text(traceback.format_exc())
+            trial.set_user_attr("error", f"{type(error).__name__}: {error}")
+            raise
+        (run_dir / "error.txt").unlink(missing_ok=True)
+        return auc_of_run(run_dir)
+
+    def work(self, on_trial_end=None) -> None:
+        """Take runs from the study until none is left (the loop of one worker)."""
+        callbacks = [on_trial_end] if on_trial_end else None
+        while self.work_left():
+            self.study.optimize(self.objective, n_trials=1, catch=(Exception,), callbacks=callbacks)
+
+
+def _worker(config_path: str, budget: str, out: str, storage: str | None, threads: int) -> None:
+    import torch
+
+    torch.set_num_threads(threads)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    _Study(load_study(config_path), budget, Path(out), storage).work()
+
+
+def _record_study(config: StudyConfig, budget: str, out: Path) -> None:
+    """Keep the config and budget beside the results; refuse to mix two studies in one folder."""
+    record = {"config": str(config.path), "budget": budget, "study": yaml.safe_load(Path(config.path).read_text())}
+    path = out / "study.yml"
+    if path.exists():
+        old = yaml.safe_load(path.read_text())
+        if old.get("budget") != budget or old.get("study", {}).get("name") != record["study"].get("name", config.name):
+            raise ValueError(
+                f"{out} holds study {old.get('study', {}).get('name')!r} at budget {old.get('budget')!r}; "
+                "use another --out for a different study or budget"
+            )
+    path.write_text(yaml.safe_dump(record, sort_keys=False))
+
+
+def status(config: StudyConfig, budget: str, out: Path) -> dict[str, list[str]]:
+    """Runs done (summary.json), failed (error.txt) and pending."""
+    done, failed, pending = [], [], []
+    for cell in config.expand(budget):
+        run_dir = _run_dir(out, cell)
+        if (run_dir / "summary.json").exists():
+            done.append(cell.run_id)
+        elif (run_dir / "error.txt").exists():
+            failed.append(cell.run_id)
+        else:
+            pending.append(cell.run_id)
+    return {"done": done, "failed": failed, "pending": pending}
+
+
+def run_study(
+    config_path: str | Path,
+    budget: str = "smoke",
+    out: str | Path = "studies",
+    workers: int = 1,
+    storage: str | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run every cell and seed of a study config at ``budget`` into ``out``; return done/failed/pending.
+
+    :param config_path: study config (``zoo_configs/*.yml``)
+    :param budget: ``smoke``, ``paper`` or another budget of the config
+    :param out: output folder (``runs/<cell>/seed<k>/`` per run)
+    :param workers: local worker processes
+    :param storage: Optuna storage URL shared by workers on many machines (default: journal file in ``out``)
+    :param progress: show a progress bar
+    """
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    config = load_study(config_path)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    _record_study(config, budget, out)
+    before = status(config, budget, out)
+    total = len(before["done"]) + len(before["failed"]) + len(before["pending"])
+    if not before["failed"] and not before["pending"]:
+        if progress:
+            print(f"{config.name} ({budget}): all {total} runs already done in {out}")
+        return before | {"ran": []}
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = _Study(config, budget, out, storage)
+    study.enqueue_retries(stale_running=storage is None)
+    bar = tqdm(total=total, initial=len(before["done"]), desc=f"{config.name} ({budget})", disable=not progress)
+    if workers == 1:
+        study.work(on_trial_end=lambda *_: bar.update(len(status(config, budget, out)["done"]) - bar.n))
+    else:
+        context = multiprocessing.get_context("spawn")
+        threads = max(1, (os.cpu_count() or 1) // workers)
+        processes = [
+            context.Process(target=_worker, args=(str(config.path), budget, str(out), storage, threads))
+            for _ in range(workers)
+        ]
+        for process in processes:
+            process.start()
+        while any(process.is_alive() for process in processes):
+            time.sleep(2.0)
+            bar.update(len(status(config, budget, out)["done"]) - bar.n)
+        crashed = [p.pid for p in processes if p.exitcode != 0]
+        if crashed:
+            print(f"worker processes {crashed} exited abnormally; run the study again to finish their runs")
+    after = status(config, budget, out)
+    bar.update(len(after["done"]) - bar.n)
+    bar.close()
+    if after["failed"] and progress:
+        print(f"{len(after['failed'])} run(s) failed, see error.txt in: " + ", ".join(after["failed"][:5]))
+    return after | {"ran": sorted(set(after["done"]) - set(before["done"]))}

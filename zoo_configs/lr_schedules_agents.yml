@@ -1,0 +1,28 @@
+# Fig. 2: the four learning-rate schedules of section 4.2 x the number of agents, on door-unlock.
+# Each cell is zoo-style: n_envs = agents, callback = LRScheduleCallback(lr_schedule).
+name: lr_schedules_agents
+description: "Fig. 2 - LR schedules x agents (DQT), door-unlock-v3, reward and success vs step"
+base:
+  task: door-unlock-v3
+  hyperparams: {}        # QTransformer kwargs, as in hyperparams/qtransformer.yml (defaults if empty)
+grid:
+  lr_schedule: [linear, log_curve, linear_log_n, linear_n]
+  agents: [1, 4, 7, 11]
+budgets:
+  smoke:                 # CI-sized: checks the plumbing, learns nothing
+    timesteps: 400
+    seeds: 1
+    eval_freq: 200
+    eval_episodes: 1
+    hyperparams: {learning_starts: 100, batch_size: 32, policy_kwargs: {n_bins: 16, d_model: 16, n_heads: 2, state_net_arch: [32]}}
+  reduced:               # what a 2-core machine runs in about an hour (see docs/results.md)
+    timesteps: 15000
+    seeds: 1
+    eval_freq: 3000
+    eval_episodes: 5
+  paper:                 # section 5: T = 300,000, 6 seeds
+    timesteps: 300000
+    seeds: 6
+    eval_freq: 10000
+    eval_episodes: 10
+figure: {kind: curves, panels: lr_schedule, lines: agents}

@@ -1,0 +1,28 @@
+# Fig. 4 (b, d): Gaussian reward noise with sigma 1 and growing mean, plain and robust.
+name: noise_fixed_sigma
+description: "Fig. 4 - noise with fixed sigma = 1, mu in {1, 10, 14, 18, 20}; plain vs robust, door-unlock-v3"
+base:
+  task: door-unlock-v3
+  noise_std: 1.0
+  hyperparams: {}
+grid:
+  robust: [false, true]
+  noise_mean: [1.0, 10.0, 14.0, 18.0, 20.0]
+budgets:
+  smoke:                 # CI-sized: checks the plumbing, learns nothing
+    timesteps: 400
+    seeds: 1
+    eval_freq: 200
+    eval_episodes: 1
+    hyperparams: {learning_starts: 100, batch_size: 32, policy_kwargs: {n_bins: 16, d_model: 16, n_heads: 2, state_net_arch: [32]}}
+  reduced:
+    timesteps: 15000
+    seeds: 1
+    eval_freq: 3000
+    eval_episodes: 5
+  paper:
+    timesteps: 300000
+    seeds: 6
+    eval_freq: 10000
+    eval_episodes: 10
+figure: {kind: curves, panels: robust, lines: noise_mean}
