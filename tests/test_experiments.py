@@ -1,0 +1,159 @@
+"""Studies: grid expansion, AUC, report on hand-made results, resume, a failing cell, a real smoke study."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import optuna
+import pandas as pd
+import pytest
+import yaml
+
+from sb3_qtransformer.cli import main
+from sb3_qtransformer.experiments import auc, load_study, report, run_study
+from sb3_qtransformer.experiments.report import load_results
+
+CONFIGS = Path(__file__).resolve().parent.parent / "zoo_configs"
+TINY_HYPERPARAMS = {
+    "learning_starts": 50,
+    "batch_size": 16,
+    "policy_kwargs": {"n_bins": 8, "d_model": 16, "n_heads": 2},
+}
+
+
+def write_config(path, grid, **extra):
+    config = {
+        "name": "tiny",
+        "base": {"task": "reach-v3", "hyperparams": TINY_HYPERPARAMS},
+        "grid": grid,
+        "budgets": {"smoke": {"timesteps": 200, "seeds": 1, "eval_freq": 200, "eval_episodes": 1}},
+        **extra,
+    }
+    path.write_text(yaml.safe_dump(config))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("name", "cells", "paper_cells"),
+    [
+        ("lr_schedules_agents", 16, 96),
+        ("noise_fixed_mean", 8, 48),
+        ("noise_fixed_sigma", 10, 60),
+        ("auc_tasks", 16, 96),
+    ],
+)
+def test_paper_study_grids(name, cells, paper_cells):
+    study = load_study(CONFIGS / f"{name}.yml")
+    smoke, paper = study.expand("smoke"), study.expand("paper")
+    assert len(smoke) == cells and len(paper) == paper_cells
+    assert len({c.run_id for c in paper}) == paper_cells
+    assert {c.seed for c in paper} == set(range(6))
+    steps = 600_000 if name == "auc_tasks" else 300_000
+    assert all(c.config.timesteps == steps for c in paper)
+
+
+def test_expansion_values_and_budget_merge():
+    study = load_study(CONFIGS / "lr_schedules_agents.yml")
+    cells = study.expand("smoke")
+    assert {(c.config.lr_schedule, c.config.agents) for c in cells} == {
+        (s, n) for s in ["linear", "log_curve", "linear_log_n", "linear_n"] for n in [1, 4, 7, 11]
+    }
+    assert cells[0].key == "lr_schedule-linear__agents-1" and cells[0].run_id.endswith("/seed0")
+    assert cells[0].config.hyperparams["batch_size"] == 32  # the smoke budget's hyperparams
+    fig4 = load_study(CONFIGS / "noise_fixed_sigma.yml").expand("paper")
+    assert {c.config.noise_std for c in fig4} == {1.0} and {c.config.noise_mean for c in fig4} == {1, 10, 14, 18, 20}
+    assert {c.config.robust for c in fig4} == {False, True}
+
+
+def test_bad_study_configs(tmp_path):
+    with pytest.raises(ValueError, match="unknown grid axis 'lr'"):
+        load_study(write_config(tmp_path / "a.yml", {"lr": [1]}))
+    with pytest.raises(ValueError, match="unknown budget 'huge'"):
+        load_study(write_config(tmp_path / "b.yml", {"agents": [1]})).expand("huge")
+    with pytest.raises(ValueError, match="noise_std"):
+        load_study(write_config(tmp_path / "c.yml", {"noise_std": [1.0, -1.0]})).expand("smoke")
+
+
+def test_auc_of_hand_made_curves():
+    assert auc([0, 50, 100], [0.0, 1.0, 1.0]) == pytest.approx(0.75)
+    assert auc([100, 0, 50], [1.0, 0.0, 1.0]) == pytest.approx(0.75)  # order does not matter
+    assert auc([0, 100], [0.2, 0.2]) == pytest.approx(0.2)
+    assert auc([300], [0.4]) == pytest.approx(0.4)
+    assert 0.0 <= auc(np.arange(10), np.random.default_rng(0).random(10)) <= 1.0
+
+
+def hand_made_results(out: Path) -> None:
+    """Two grid points x two seeds, with known curves."""
+    study = {"name": "hand", "grid": {"robust": [False, True]}, "budgets": {}, "figure": {"panels": "robust"}}
+    (out / "study.yml").parent.mkdir(parents=True, exist_ok=True)
+    (out / "study.yml").write_text(yaml.safe_dump({"config": "x.yml", "budget": "smoke", "study": study}))
+    curves = {
+        (False, 0): [0.0, 0.0, 0.5],
+        (False, 1): [0.0, 0.5, 0.5],
+        (True, 0): [0.0, 1.0, 1.0],
+        (True, 1): [1, 1, 1],
+    }
+    for (robust, seed), success in curves.items():
+        run = out / "runs" / f"robust-{robust}" / f"seed{seed}"
+        run.mkdir(parents=True)
+        pd.DataFrame({"step": [0, 50, 100], "mean_reward": [1.0, 2.0, 3.0], "success_rate": success}).to_csv(
+            run / "eval.csv", index=False
+        )
+        (run / "config.json").write_text(json.dumps({"config": {"robust": robust, "seed": seed}}))
+
+
+def test_report_on_hand_made_results(tmp_path):
+    hand_made_results(tmp_path)
+    written = report(tmp_path)
+    table = pd.read_csv(written["auc_csv"]).set_index("robust")
+    # AUCs: plain 0.125 and 0.375 -> mean 0.25, sem 0.125; robust 0.75 and 1.0 -> mean 0.875, sem 0.125
+    assert table.loc[False, "auc_mean"] == pytest.approx(0.25) and table.loc[False, "auc_sem"] == pytest.approx(0.125)
+    assert table.loc[True, "auc_mean"] == pytest.approx(0.875) and table.loc[True, "seeds"] == 2
+    assert "0.875 ± 0.125" in written["auc_md"].read_text()
+    assert written["curves"].stat().st_size > 10_000
+    assert len(load_results(tmp_path)) == 12
+
+
+def test_auc_figure_kind(tmp_path):
+    hand_made_results(tmp_path)
+    record = yaml.safe_load((tmp_path / "study.yml").read_text())
+    record["study"]["figure"] = {"kind": "auc", "groups": "robust", "bars": "robust"}
+    (tmp_path / "study.yml").write_text(yaml.safe_dump(record))
+    assert report(tmp_path)["auc_png"].exists()
+
+
+def test_resume_and_a_failing_cell(tmp_path):
+    config = write_config(tmp_path / "tiny.yml", {"device": ["cpu", "no-such-device"]})
+    out = tmp_path / "out"
+    result = run_study(config, "smoke", out, progress=False)
+    assert result["done"] == ["device-cpu/seed0"] and result["failed"] == ["device-no-such-device/seed0"]
+    assert "no-such-device" in (out / "runs" / "device-no-such-device" / "seed0" / "error.txt").read_text()
+    storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(out / "study.log")))
+    states = sorted(t.state.name for t in optuna.load_study(study_name="tiny-smoke", storage=storage).trials)
+    assert states == ["COMPLETE", "FAIL"]
+    done_model = out / "runs" / "device-cpu" / "seed0" / "model.zip"
+    mtime = done_model.stat().st_mtime
+
+    again = run_study(config, "smoke", out, progress=False)  # the failed run is retried, the done one kept
+    assert again["ran"] == [] and again["failed"] == ["device-no-such-device/seed0"]
+    assert done_model.stat().st_mtime == mtime
+    states = sorted(t.state.name for t in optuna.load_study(study_name="tiny-smoke", storage=storage).trials)
+    assert states == ["COMPLETE", "FAIL", "FAIL"]
+
+    with pytest.raises(ValueError, match="another --out"):
+        run_study(write_config(tmp_path / "other.yml", {"agents": [1]}, name="other"), "smoke", out, progress=False)
+
+
+def test_real_smoke_study_end_to_end(tmp_path, capsys):
+    out = tmp_path / "noise"
+    args = ["study", "run", str(CONFIGS / "noise_fixed_mean.yml"), "--budget", "smoke", "--out", str(out)]
+    assert main([*args, "--workers", "2"]) == 0
+    assert "8 runs done (8 now), 0 failed, 0 pending" in capsys.readouterr().out
+    for run in (out / "runs").glob("*/seed0"):
+        assert {"eval.csv", "config.json", "summary.json", "model.zip"} <= {p.name for p in run.iterdir()}
+        versions = json.loads((run / "config.json").read_text())["versions"]
+        assert "stable-baselines3" in versions and json.loads((run / "summary.json").read_text())["wall_time_s"] > 0
+    assert main(args) == 0
+    assert "all 8 runs already done" in capsys.readouterr().out
+    assert main(["study", "report", str(out)]) == 0
+    assert (out / "curves.png").exists() and len(pd.read_csv(out / "auc.csv")) == 8
