@@ -36,8 +36,9 @@ display(Markdown(written["auc_md"].read_text()))"""
 
 FINAL = """results = load_results(RESULTS)
 last = results.sort_values("step").groupby("run_id").tail(1)  # the final evaluation of each run
-last.drop(columns=["run_id"]).groupby([c for c in last.columns if c not in
-    ("step", "mean_reward", "std_reward", "success_rate", "wall_time_s", "seed")]).mean(numeric_only=True)"""
+measured = ("run_id", "seed", "step", "mean_reward", "std_reward", "success_rate", "wall_time_s")
+grid_axes = [column for column in results.columns if column not in measured]
+last.groupby(grid_axes)[["step", "mean_reward", "success_rate"]].mean()"""
 
 
 def main() -> None:
