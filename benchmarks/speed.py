@@ -1,0 +1,111 @@
+"""Training speed, achieved GFLOP/s and predict latency: QTransformer vs SAC, side by side.
+
+- ``learn()`` env steps/s on door-unlock-v3, one process, same batch size (256), same update ratio
+  (1 gradient step per env step) and same ``learning_starts``; median of ``--repeats`` alternating
+  rounds, and the ratio QT / SAC.
+- FLOPs of one QTransformer update (counted by ``torch.utils.flop_counter``), its achieved GFLOP/s,
+  and this machine's fp32 matmul peak measured with the same number of threads.
+- ``predict`` latency (deterministic) at batch 1 and at a batch of n agents, median over calls.
+
+    python benchmarks/speed.py --threads 1
+"""
+
+import argparse
+import platform
+import statistics
+import time
+
+import numpy as np
+import torch as th
+from stable_baselines3 import SAC
+from torch.utils.flop_counter import FlopCounterMode
+
+from sb3_qtransformer import QTransformer
+from sb3_qtransformer.envs import make_agents
+
+COMMON = {"batch_size": 256, "train_freq": 1, "gradient_steps": 1, "learning_starts": 1000}
+
+
+def make(algo, seed=0):
+    return algo("MlpPolicy", make_agents("door-unlock-v3", 1, seed=seed), seed=seed, **COMMON)
+
+
+def learn_speed(model, steps: int) -> float:
+    start = time.perf_counter()
+    model.learn(steps, reset_num_timesteps=False)
+    return steps / (time.perf_counter() - start)
+
+
+def matmul_peak(size: int = 1024, repeats: int = 20) -> float:
+    a, b = th.randn(size, size), th.randn(size, size)
+    a @ b
+    start = time.perf_counter()
+    for _ in range(repeats):
+        a @ b
+    return 2 * size**3 * repeats / (time.perf_counter() - start) / 1e9
+
+
+def update_flops(model: QTransformer) -> float:
+    with FlopCounterMode(display=False) as counter:
+        model.train(1, COMMON["batch_size"])
+    return counter.get_total_flops()
+
+
+def time_train(model, n: int = 50) -> float:
+    model.train(1, COMMON["batch_size"])
+    start = time.perf_counter()
+    model.train(n, COMMON["batch_size"])
+    return (time.perf_counter() - start) / n
+
+
+def latency_ms(model, obs: np.ndarray, n: int = 300) -> float:
+    times = []
+    for _ in range(n):
+        start = time.perf_counter()
+        model.predict(obs, deterministic=True)
+        times.append(time.perf_counter() - start)
+    return statistics.median(times) * 1e3
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--steps", type=int, default=1500, help="timed env steps per round")
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    th.set_num_threads(args.threads)
+    print(f"machine: {platform.processor() or platform.machine()}, torch {th.__version__}, threads {args.threads}")
+
+    models = {"qtransformer": make(QTransformer), "sac": make(SAC)}
+    for model in models.values():
+        model.learn(COMMON["learning_starts"] + 200)  # fill the buffer past learning_starts, warm up
+    speeds: dict[str, list[float]] = {name: [] for name in models}
+    for _ in range(args.repeats):
+        for name, model in models.items():
+            speeds[name].append(learn_speed(model, args.steps))
+    median = {name: statistics.median(values) for name, values in speeds.items()}
+    print("\n## learn() env steps/s, door-unlock-v3, batch 256, 1 update per step (median of rounds)")
+    for name, values in speeds.items():
+        print(f"{name:13s} {median[name]:7.1f}   rounds: {', '.join(f'{v:.1f}' for v in values)}")
+    print(f"ratio QT/SAC  {median['qtransformer'] / median['sac']:.2f}")
+
+    qt = models["qtransformer"]
+    flops = update_flops(qt)
+    seconds = {name: time_train(model) for name, model in models.items()}
+    peak = matmul_peak()
+    print("\n## update step")
+    print(f"QT FLOPs per update: {flops / 1e9:.3f} GFLOP; {seconds['qtransformer'] * 1e3:.1f} ms per update")
+    print(f"SAC: {seconds['sac'] * 1e3:.1f} ms per update")
+    print(f"QT achieved {flops / seconds['qtransformer'] / 1e9:.1f} GFLOP/s; fp32 matmul peak {peak:.1f} GFLOP/s "
+          f"({100 * flops / seconds['qtransformer'] / 1e9 / peak:.0f}% of peak)")  # fmt: skip
+
+    print("\n## predict latency, deterministic (median ms)")
+    obs_space = qt.observation_space
+    for batch in (1, 4, 11):
+        obs = np.stack([obs_space.sample() for _ in range(batch)]) if batch > 1 else obs_space.sample()
+        qt_ms, sac_ms = latency_ms(qt, obs), latency_ms(models["sac"], obs)
+        print(f"batch {batch:2d}: QT {qt_ms:.3f} ms, SAC {sac_ms:.3f} ms, ratio {qt_ms / sac_ms:.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,25 @@
+"""The README's two commands stay true: CI runs the README's test command, the main job is `train`."""
+
+import re
+from pathlib import Path
+
+from sb3_qtransformer.cli import build_parser
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def readme_commands() -> list[str]:
+    return re.findall(r"```bash\n(.+?)\n```", (ROOT / "README.md").read_text(), flags=re.S)
+
+
+def test_ci_runs_the_readme_test_command():
+    ci_lines = [line for line in (ROOT / ".ci" / "run").read_text().splitlines() if "pytest" in line]
+    assert len(ci_lines) == 1
+    assert ci_lines[0].strip() in readme_commands()
+
+
+def test_readme_main_job_parses_with_defaults():
+    main_job = readme_commands()[0]
+    assert "pip install" in main_job and "sb3-qtransformer train --task door-unlock-v3" in main_job
+    args = build_parser().parse_args(main_job.split("sb3-qtransformer ", 1)[1].split())
+    assert args.task == "door-unlock-v3" and args.agents == 1 and not args.no_progress
