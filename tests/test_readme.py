@@ -13,7 +13,7 @@ def readme_commands() -> list[str]:
 
 
 def test_ci_runs_the_readme_test_command():
-    ci_lines = [line for line in (ROOT / ".ci" / "run").read_text().splitlines() if "pytest" in line]
+    ci_lines = [line for line in (ROOT / ".ci" / "run").read_text().splitlines() if "python -m pytest" in line]
     assert len(ci_lines) == 1
     assert ci_lines[0].strip() in readme_commands()
 
