@@ -218,16 +218,19 @@ class QTransformerNetwork(BasePolicy):
 
     def _greedy_bins(self, obs: PyTorchObs) -> th.Tensor:
         tokens = self.state_token(obs)  # (B, 1, D)
+        # every possible action token at once, so each step is a single lookup: (N-1, K, D)
+        token_table = self.action_embedding.weight.view(-1, self.n_bins, tokens.shape[-1])
+        token_table = token_table + self.position_embedding[1:, None]
         kv_caches: KVCache | None = None
         chosen = []
         for dim in range(self.n_dims):
             hidden, kv_caches = self._run_blocks(tokens, kv_caches)
             q_values = self.q_head(hidden)[:, 0].amin(dim=1)  # (B, K), min over Q-heads
-            best = q_values.argmax(dim=1, keepdim=True)  # (B, 1)
+            best = q_values.argmax(dim=1)  # (B,)
             chosen.append(best)
             if dim < self.n_dims - 1:
-                tokens = self.action_tokens(best, first_dim=dim)
-        return th.cat(chosen, dim=1)
+                tokens = token_table[dim][best].unsqueeze(1)  # == self.action_tokens(best[:, None], dim)
+        return th.stack(chosen, dim=1)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
         return bins_to_actions(self.greedy_bins(observation), self.n_bins)
