@@ -22,7 +22,7 @@ from sb3_qtransformer.evaluation import EvalCSVCallback
 ALGOS = {"qtransformer": QTransformer, "sac": SAC}
 
 
-def run(algo: str, task: str, steps: int, seed: int, eval_freq: int, eval_episodes: int, out_dir: Path) -> pd.DataFrame:
+def run(algo: str, task: str, steps: int, seed: int, eval_freq: int, eval_episodes: int, out_dir: Path) -> None:
     env = make_agents(task, 1, seed=seed)
     eval_env = make_agents(task, 1, seed=10_000 + seed)
     csv_path = out_dir / f"{algo}_seed{seed}.csv"
@@ -31,9 +31,44 @@ def run(algo: str, task: str, steps: int, seed: int, eval_freq: int, eval_episod
     model = ALGOS[algo]("MlpPolicy", env, batch_size=256, train_freq=1, gradient_steps=1, seed=seed)
     start = time.perf_counter()
     model.learn(steps, callback=callback)
-    frame = pd.DataFrame(callback.rows).assign(algo=algo, seed=seed)
     print(f"{algo} seed {seed}: {steps} steps in {time.perf_counter() - start:.0f}s", flush=True)
-    return frame
+
+
+def summarize(out_dir: Path, task: str, figure: Path | None) -> pd.DataFrame:
+    """Table of mean success rate per step and algorithm over the CSVs in ``out_dir``; optional plot."""
+    frames = []
+    for csv_path in sorted(out_dir.glob("*_seed*.csv")):
+        algo, seed = csv_path.stem.rsplit("_seed", 1)
+        frames.append(pd.read_csv(csv_path).assign(algo=algo, seed=int(seed)))
+    results = pd.concat(frames)
+    seeds = sorted(int(seed) for seed in results["seed"].unique())
+    table = results.pivot_table(index="step", columns="algo", values=["success_rate", "mean_reward"], aggfunc="mean")
+    print(f"\nmean deterministic evaluation on {task} over seeds {seeds}:")
+    print(table.to_string(float_format=lambda x: f"{x:.2f}"))
+    if figure is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+        for ax, metric in zip(axes, ["success_rate", "mean_reward"], strict=True):
+            for algo, group in results.groupby("algo"):
+                stats = group.groupby("step")[metric].agg(["mean", "std", "count"]).reset_index()
+                sem = (stats["std"] / stats["count"] ** 0.5).fillna(0)
+                ax.plot(stats["step"], stats["mean"], label=algo)
+                ax.fill_between(stats["step"], stats["mean"] - sem, stats["mean"] + sem, alpha=0.2)
+            ax.set_xlabel("env step")
+            ax.set_ylabel(metric.replace("_", " "))
+            ax.grid(alpha=0.3)
+        axes[0].set_ylim(-0.03, 1.03)
+        axes[0].legend()
+        fig.suptitle(f"{task}: deterministic evaluation, mean and s.e. over {len(seeds)} seeds")
+        fig.tight_layout()
+        figure.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(figure, dpi=110)
+        print(f"wrote {figure}")
+    return table
 
 
 def main() -> None:
@@ -46,17 +81,18 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/learning"))
+    parser.add_argument("--figure", type=Path, default=Path("docs/figures/learning_door_unlock.png"))
+    parser.add_argument("--summarize-only", action="store_true", help="only tabulate and plot the CSVs in --out")
     args = parser.parse_args()
+    if args.summarize_only:
+        summarize(args.out, args.task, args.figure)
+        return
     th.set_num_threads(args.threads)
     args.out.mkdir(parents=True, exist_ok=True)
-    frames = [
-        run(algo, args.task, args.steps, seed, args.eval_freq, args.eval_episodes, args.out)
-        for seed in args.seeds
-        for algo in args.algos
-    ]
-    table = pd.concat(frames).pivot_table(index="step", columns="algo", values="success_rate", aggfunc="mean")
-    print(f"\nmean deterministic success rate on {args.task} over seeds {args.seeds}:")
-    print(table.to_string(float_format=lambda x: f"{x:.2f}"))
+    for seed in args.seeds:
+        for algo in args.algos:
+            run(algo, args.task, args.steps, seed, args.eval_freq, args.eval_episodes, args.out)
+    summarize(args.out, args.task, args.figure)
 
 
 if __name__ == "__main__":
