@@ -27,7 +27,7 @@ def run(algo: str, task: str, steps: int, seed: int, eval_freq: int, eval_episod
     eval_env = make_agents(task, 1, seed=10_000 + seed)
     csv_path = out_dir / f"{algo}_seed{seed}.csv"
     csv_path.unlink(missing_ok=True)
-    callback = EvalCSVCallback(eval_env, csv_path, eval_freq=eval_freq, n_eval_episodes=eval_episodes)
+    callback = EvalCSVCallback(eval_env, csv_path, eval_freq=eval_freq, n_eval_episodes=eval_episodes, log_path=None)
     model = ALGOS[algo]("MlpPolicy", env, batch_size=256, train_freq=1, gradient_steps=1, seed=seed)
     start = time.perf_counter()
     model.learn(steps, callback=callback)

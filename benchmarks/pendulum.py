@@ -1,6 +1,6 @@
 """Sanity check of learning on a small budget: QTransformer on Pendulum-v1 (one action dimension).
 
-    python benchmarks/pendulum.py --steps 15000 --seed 0
+python benchmarks/pendulum.py --steps 15000 --seed 0
 """
 
 import argparse
