@@ -64,7 +64,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(f"sb3-qtransformer train: {error}", file=sys.stderr)
         return 2
     out = args.out or Path("runs") / f"{config.task}-n{config.agents}-s{config.seed}"
-    summary = train_run(config, out, progress_bar=not args.no_progress, resume=not args.no_resume, verbose=1)
+    try:
+        summary = train_run(config, out, progress_bar=not args.no_progress, resume=not args.no_resume, verbose=1)
+    except ValueError as error:
+        print(f"sb3-qtransformer train: {error}", file=sys.stderr)
+        return 2
     print(summary_line(summary, out))
     return 0
 

@@ -99,14 +99,27 @@ def train_run(
 ) -> dict[str, Any]:
     """Train QTransformer as ``config`` says, writing result files to ``out_dir``; return the summary.
 
-    With ``resume`` (default), a folder holding a finished run is left as it is and one holding a
-    checkpoint goes on from it (weights, optimizer, step count; the replay buffer starts empty).
+    With ``resume`` (default), a folder holding a finished run is left as it is, one holding a
+    checkpoint goes on from it (weights, optimizer, step count; the replay buffer starts empty), and a
+    finished run asked for more ``timesteps`` is extended. A folder holding a run with other settings
+    is an error rather than being overwritten.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     summary_path, model_path, csv_path = out / "summary.json", out / "model.zip", out / "eval.csv"
-    if resume and summary_path.exists():
-        return json.loads(summary_path.read_text())
+    if resume and (out / "config.json").exists():
+        saved = json.loads((out / "config.json").read_text())["config"]
+        wanted = json.loads(json.dumps(dataclasses.asdict(config), default=str))
+        changed = sorted(key for key in wanted if saved.get(key) != wanted[key])
+        if changed and changed != ["timesteps"]:
+            raise ValueError(
+                f"{out} holds a run with other settings ({', '.join(changed)} differ); "
+                "use another output folder, or start afresh with resume=False (--no-resume)"
+            )
+        if summary_path.exists():
+            if not changed:
+                return json.loads(summary_path.read_text())
+            summary_path.unlink()  # a longer run: go on from the checkpoint
     (out / "config.json").write_text(
         json.dumps({"config": dataclasses.asdict(config), "versions": package_versions()}, indent=2, default=str)
     )

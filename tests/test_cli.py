@@ -46,6 +46,16 @@ def test_train_end_to_end_then_resume(tmp_path, capsys):
     assert pd.read_csv(out / "eval.csv")["step"].tolist() == [150, 300, 450]
     assert json.loads((out / "summary.json").read_text())["steps"] == 450
 
+    # a finished run asked for more steps is extended
+    args[args.index("450")] = "600"
+    assert main(args + TINY) == 0
+    assert pd.read_csv(out / "eval.csv")["step"].tolist() == [150, 300, 450, 600]
+
+    # other settings in the same folder: an error, nothing overwritten
+    assert main([*args, "--seed", "9", *TINY]) == 2
+    assert "seed differ" in capsys.readouterr().err
+    assert QTransformer.load(out / "model.zip").num_timesteps == 600
+
 
 def test_train_agents_schedule_noise_robust(tmp_path):
     out = tmp_path / "dqt"
