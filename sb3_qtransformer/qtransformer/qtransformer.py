@@ -317,14 +317,14 @@ class QTransformer(OffPolicyAlgorithm):
 
         Deterministic predictions never explore.
         """
+        if deterministic or self.exploration_rate <= 0:  # the hot path: no exploration bookkeeping
+            return self.policy.predict(observation, state, episode_start, deterministic)
         vectorized = self.policy.is_vectorized_observation(observation)
         n_batch = 1
         if vectorized:
             first = observation[next(iter(observation.keys()))] if isinstance(observation, dict) else observation
             n_batch = first.shape[0]
-        explore = np.zeros(n_batch, dtype=bool)
-        if not deterministic and self.exploration_rate > 0:
-            explore = np.random.rand(n_batch) < self.exploration_rate
+        explore = np.random.rand(n_batch) < self.exploration_rate
         if explore.all():
             action = self._random_actions(n_batch)
         else:
