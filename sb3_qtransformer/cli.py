@@ -9,7 +9,10 @@ from pathlib import Path
 
 import yaml
 
+from sb3_qtransformer.protocols import PROTOCOLS
 from sb3_qtransformer.schedules import SCHEDULES
+
+DEFAULT_BUDGETS = {"default": (20_000, 5_000), "paper": (200_000, 10_000)}  # (timesteps, eval_freq)
 
 
 def parse_hyperparams(pairs: list[str]) -> dict:
@@ -27,14 +30,32 @@ def add_train_parser(sub) -> None:
     p = sub.add_parser("train", help="train QTransformer on a MetaWorld task (DQT with --agents > 1)")
     p.add_argument("--task", default="door-unlock-v3", help="MetaWorld v3 task (default: door-unlock-v3)")
     p.add_argument("--agents", type=int, default=1, help="parallel agents, one SubprocVecEnv worker each")
+    p.add_argument(
+        "--protocol",
+        choices=PROTOCOLS,
+        default="default",
+        help="default: MetaWorld's 500-step episodes and QTransformer's defaults; paper: the paper's own setup "
+        "(200-step episodes, action repeat 2, last-step success, batch 512 x agents, budgets per agent)",
+    )
     p.add_argument("--lr-schedule", choices=SCHEDULES, default=None, help="LR schedule of section 4.2")
     p.add_argument("--noise-mean", type=float, default=0.0, help="mean of the reward noise (mu)")
     p.add_argument("--noise-std", type=float, default=0.0, help="standard deviation of the reward noise (sigma)")
     p.add_argument("--robust", action="store_true", help="median of 100 noisy readings (eq. 14-15)")
-    p.add_argument("--timesteps", type=int, default=20_000, help="env steps of all agents together")
+    p.add_argument(
+        "--timesteps",
+        type=int,
+        default=None,
+        help="budget: env steps of all agents together (default protocol, default 20000) "
+        "or raw env steps of one agent (paper protocol, default 200000)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=None, help="run folder (default: runs/<task>-n<agents>-s<seed>)")
-    p.add_argument("--eval-freq", type=int, default=5_000, help="evaluate every this many env steps")
+    p.add_argument(
+        "--eval-freq",
+        type=int,
+        default=None,
+        help="evaluate every this many steps, counted as --timesteps (default 5000; paper protocol 10000)",
+    )
     p.add_argument("--eval-episodes", type=int, default=10, help="deterministic episodes per evaluation")
     p.add_argument("--device", default="auto")
     p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="QTransformer kwargs")
@@ -46,16 +67,18 @@ def cmd_train(args: argparse.Namespace) -> int:
     from sb3_qtransformer.run import RunConfig, summary_line, train_run
 
     try:
+        timesteps, eval_freq = DEFAULT_BUDGETS[args.protocol]
         config = RunConfig(
             task=args.task,
+            protocol=args.protocol,
             agents=args.agents,
             lr_schedule=args.lr_schedule,
             noise_mean=args.noise_mean,
             noise_std=args.noise_std,
             robust=args.robust,
-            timesteps=args.timesteps,
+            timesteps=args.timesteps or timesteps,
             seed=args.seed,
-            eval_freq=args.eval_freq,
+            eval_freq=args.eval_freq or eval_freq,
             eval_episodes=args.eval_episodes,
             device=args.device,
             hyperparams=parse_hyperparams(args.hyperparams),
@@ -63,7 +86,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     except ValueError as error:
         print(f"sb3-qtransformer train: {error}", file=sys.stderr)
         return 2
-    out = args.out or Path("runs") / f"{config.task}-n{config.agents}-s{config.seed}"
+    protocol = "" if config.protocol == "default" else f"-{config.protocol}"
+    out = args.out or Path("runs") / f"{config.task}{protocol}-n{config.agents}-s{config.seed}"
     try:
         summary = train_run(config, out, progress_bar=not args.no_progress, resume=not args.no_resume, verbose=1)
     except ValueError as error:

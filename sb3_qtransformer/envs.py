@@ -38,16 +38,35 @@ def env_id(task: str) -> str:
     return f"{NAMESPACE}/{check_task(task)}"
 
 
-def make_metaworld_env(task: str, seed: int | None = None, render_mode: str | None = None, **kwargs: Any) -> gym.Env:
+def make_metaworld_env(
+    task: str,
+    seed: int | None = None,
+    render_mode: str | None = None,
+    action_repeat: int = 1,
+    success: str = "any",
+    episode_steps: int | None = None,
+    **kwargs: Any,
+) -> gym.Env:
     """One MetaWorld v3 env (random goal per episode, 500-step episodes) that reports ``is_success``.
 
     :param task: MetaWorld task name, e.g. ``door-unlock-v3``
     :param seed: seed of MetaWorld's task sampler (reset seeds still apply)
     :param render_mode: passed to MetaWorld
-    :param kwargs: further MetaWorld options (``max_episode_steps``, ``terminate_on_success``, ...)
+    :param action_repeat: raw steps per decision, rewards summed (gymnasium's ``RepeatAction``)
+    :param success: ``"any"``: an episode succeeds if any step does; ``"last"``: if its last step does
+    :param episode_steps: raw env steps per episode (MetaWorld's ``max_episode_steps``; ``None``: its 500).
+        Through ``gym.make`` pass this, not ``max_episode_steps``, which gymnasium takes for a TimeLimit
+        of its own counting decisions
+    :param kwargs: further MetaWorld options (``terminate_on_success``, ...)
     """
+    if episode_steps is not None:
+        kwargs["max_episode_steps"] = int(episode_steps)
     env = metaworld.make_mt_envs(check_task(task), seed=seed, render_mode=render_mode, **kwargs)
-    return EpisodeSuccess(env)
+    if int(action_repeat) != action_repeat or action_repeat < 1:
+        raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat}")
+    if action_repeat > 1:
+        env = gym.wrappers.RepeatAction(env, int(action_repeat))
+    return EpisodeSuccess(env, success=success)
 
 
 def register_envs() -> None:

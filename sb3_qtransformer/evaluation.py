@@ -9,7 +9,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.vec_env import VecEnv
 
-CSV_FIELDS = ("step", "mean_reward", "std_reward", "success_rate", "wall_time_s")
+CSV_FIELDS = ("step", "mean_reward", "std_reward", "success_rate", "wall_time_s", "timesteps")
 
 
 class EvalCSVCallback(EvalCallback):
@@ -24,6 +24,8 @@ class EvalCSVCallback(EvalCallback):
     :param eval_freq: evaluate every this many env steps (all agents together)
     :param n_eval_episodes: episodes per evaluation
     :param n_envs: number of training envs, to convert ``eval_freq`` into callback calls
+    :param x_per_timestep: the ``step`` column is ``num_timesteps * x_per_timestep`` (a protocol's x-axis,
+        e.g. raw env steps of one agent); ``timesteps`` keeps SB3's count
     :param verbose: 1 prints each evaluation (SB3's format)
     :param kwargs: further ``EvalCallback`` arguments
     """
@@ -35,6 +37,7 @@ class EvalCSVCallback(EvalCallback):
         eval_freq: int = 10_000,
         n_eval_episodes: int = 10,
         n_envs: int = 1,
+        x_per_timestep: float = 1.0,
         verbose: int = 0,
         **kwargs,
     ):
@@ -48,6 +51,7 @@ class EvalCSVCallback(EvalCallback):
             **kwargs,
         )
         self.csv_path = Path(csv_path)
+        self.x_per_timestep = x_per_timestep
         self.rows: list[dict[str, float]] = []
         self._start = time.perf_counter()
 
@@ -81,11 +85,12 @@ class EvalCSVCallback(EvalCallback):
         success = float(np.mean(self._is_success_buffer)) if self._is_success_buffer else float("nan")
         std = float(np.std(self.evaluations_results[-1])) if self.evaluations_results else float("nan")
         row = {
-            "step": self.num_timesteps,
+            "step": round(self.num_timesteps * self.x_per_timestep),
             "mean_reward": float(self.last_mean_reward),
             "std_reward": std,
             "success_rate": success,
             "wall_time_s": round(time.perf_counter() - self._start, 2),
+            "timesteps": self.num_timesteps,
         }
         self.rows.append(row)
         with self.csv_path.open("a", newline="") as f:

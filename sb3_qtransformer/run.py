@@ -4,7 +4,8 @@ periodic deterministic evaluation, checkpoints to resume from, and plain result 
 Files written to the run folder:
 
 - ``config.json``: the resolved configuration, package versions
-- ``eval.csv``: step, mean_reward, std_reward, success_rate, wall_time_s (clean reward, no noise)
+- ``eval.csv``: step (the protocol's x-axis), mean_reward, std_reward, success_rate, wall_time_s,
+  timesteps (SB3's count); clean reward, no noise
 - ``model.zip``: the latest checkpoint (saved after every evaluation and at the end)
 - ``summary.json``: final success rate and reward, steps, wall time, steps/s
 """
@@ -24,17 +25,22 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_qtransformer.envs import check_task, make_agents
 from sb3_qtransformer.evaluation import CSV_FIELDS, EvalCSVCallback
+from sb3_qtransformer.protocols import get_protocol
 from sb3_qtransformer.qtransformer import QTransformer
 from sb3_qtransformer.schedules import LRScheduleCallback, check_schedule_name
 
+STEP_UNITS = {False: "steps", True: "env steps per agent"}
 PACKAGES = ("sb3-qtransformer", "stable-baselines3", "torch", "gymnasium", "metaworld", "numpy")
 
 
 @dataclass
 class RunConfig:
-    """What one run trains. ``hyperparams`` are ``QTransformer`` keyword arguments."""
+    """What one run trains. ``hyperparams`` are ``QTransformer`` keyword arguments, applied on top of
+    the protocol's (``sb3_qtransformer.protocols``). ``timesteps`` and ``eval_freq`` count the protocol's
+    way: SB3 timesteps of all agents for ``default``, raw env steps of one agent for ``paper``."""
 
     task: str = "door-unlock-v3"
+    protocol: str = "default"
     agents: int = 1
     lr_schedule: str | None = None
     noise_mean: float = 0.0
@@ -50,6 +56,7 @@ class RunConfig:
 
     def __post_init__(self) -> None:
         self.task = check_task(self.task)
+        get_protocol(self.protocol)
         if self.lr_schedule is not None:
             check_schedule_name(self.lr_schedule)
         for name in ("agents", "timesteps", "eval_freq", "eval_episodes", "n_samples"):
@@ -82,12 +89,12 @@ class SaveLatest(BaseCallback):
         return True
 
 
-def _drop_rows_after(csv_path: Path, step: int) -> None:
+def _drop_rows_after(csv_path: Path, timesteps: int) -> None:
     """On resume, forget evaluations newer than the checkpoint (they will be redone)."""
     if not csv_path.exists():
         return
     with csv_path.open() as f:
-        rows = [row for row in csv.DictReader(f) if int(float(row["step"])) <= step]
+        rows = [row for row in csv.DictReader(f) if int(float(row.get("timesteps") or row["step"])) <= timesteps]
     with csv_path.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=CSV_FIELDS)
         writer.writeheader()
@@ -124,6 +131,7 @@ def train_run(
         json.dumps({"config": dataclasses.asdict(config), "versions": package_versions()}, indent=2, default=str)
     )
 
+    protocol = get_protocol(config.protocol)
     env = make_agents(
         config.task,
         config.agents,
@@ -132,8 +140,11 @@ def train_run(
         noise_std=config.noise_std,
         robust=config.robust,
         n_samples=config.n_samples,
+        env_kwargs=protocol.env_kwargs(),
     )
-    eval_env = make_agents(config.task, 1, seed=config.seed + 10_000)  # clean reward: what the task pays
+    # clean reward: what the task pays
+    eval_env = make_agents(config.task, 1, seed=config.seed + 10_000, env_kwargs=protocol.env_kwargs())
+    total_timesteps = protocol.sb3_timesteps(config.timesteps, config.agents)
     try:
         if resume and model_path.exists():
             model = QTransformer.load(model_path, env=env, device=config.device)
@@ -142,26 +153,28 @@ def train_run(
                 print(f"resuming {out} from step {model.num_timesteps}")
         else:
             csv_path.unlink(missing_ok=True)
-            model = QTransformer("MlpPolicy", env, seed=config.seed, device=config.device, **config.hyperparams)
+            hyperparams = protocol.algo_kwargs(config.agents, config.hyperparams)
+            model = QTransformer("MlpPolicy", env, seed=config.seed, device=config.device, **hyperparams)
         evaluation = EvalCSVCallback(
             eval_env,
             csv_path,
-            eval_freq=config.eval_freq,
+            eval_freq=protocol.sb3_timesteps(config.eval_freq, config.agents),
             n_eval_episodes=config.eval_episodes,
             n_envs=config.agents,
+            x_per_timestep=protocol.x_per_timestep(config.agents),
             callback_after_eval=SaveLatest(model_path),
         )
         callbacks: list[BaseCallback] = [evaluation]
         if config.lr_schedule is not None:
             callbacks.append(LRScheduleCallback(config.lr_schedule, n_agents=config.agents))
         start_step, start = model.num_timesteps, time.perf_counter()
-        remaining = config.timesteps - model.num_timesteps
+        remaining = total_timesteps - model.num_timesteps
         if remaining > 0:
             model.learn(remaining, callback=callbacks, reset_num_timesteps=False, progress_bar=progress_bar)
         else:
             evaluation.init_callback(model)
         wall = time.perf_counter() - start
-        if not evaluation.rows or evaluation.rows[-1]["step"] != model.num_timesteps:
+        if not evaluation.rows or evaluation.rows[-1]["timesteps"] != model.num_timesteps:
             evaluation.evaluate_now()  # the final evaluation, at the last step
         model.save(model_path)
     finally:
@@ -172,7 +185,9 @@ def train_run(
     summary = {
         "task": config.task,
         "agents": config.agents,
-        "steps": model.num_timesteps,
+        "protocol": config.protocol,
+        "steps": final["step"],
+        "timesteps": model.num_timesteps,
         "final_success_rate": final["success_rate"],
         "final_mean_reward": final["mean_reward"],
         "wall_time_s": round(wall, 1),
@@ -184,8 +199,11 @@ def train_run(
 
 
 def summary_line(summary: dict[str, Any], out_dir: str | Path) -> str:
+    protocol = get_protocol(summary.get("protocol", "default"))
+    label = "" if protocol.name == "default" else f"{protocol.name} protocol | "
     return (
-        f"{summary['task']} | {summary['agents']} agent(s) | {summary['steps']} steps in {summary['wall_time_s']:.0f}s "
+        f"{summary['task']} | {summary['agents']} agent(s) | {label}"
+        f"{summary['steps']} {STEP_UNITS[protocol.per_agent_budget]} in {summary['wall_time_s']:.0f}s "
         f"({summary['steps_per_s']:.0f} steps/s) | final success rate {summary['final_success_rate']:.2f}, "
         f"mean reward {summary['final_mean_reward']:.1f} | saved to {out_dir}"
     )

@@ -63,15 +63,25 @@ def robust_reward(env: gym.Env, mean: float = 0.0, std: float = 1.0, n_samples: 
     return NoisyReward(env, mean=mean, std=std, n_samples=n_samples, aggregate="median")
 
 
+SUCCESS_RULES = ("any", "last")
+
+
 class EpisodeSuccess(gym.Wrapper):
-    """Report ``info["is_success"]`` at episode end: an episode succeeds if any of its steps does.
+    """Report ``info["is_success"]`` at episode end: with ``success="any"`` an episode succeeds if any
+    of its steps does; with ``"last"`` (the paper's protocol) if its last step does.
 
     MetaWorld's per-step ``info["success"]`` is kept; SB3 logs ``rollout/success_rate`` from
     ``is_success`` and ``evaluate_policy`` counts it.
+
+    :param env: environment whose ``info["success"]`` is read
+    :param success: ``"any"`` or ``"last"``
     """
 
-    def __init__(self, env: gym.Env):
+    def __init__(self, env: gym.Env, success: str = "any"):
         super().__init__(env)
+        if success not in SUCCESS_RULES:
+            raise ValueError(f"EpisodeSuccess: unknown success rule {success!r}; choose one of {SUCCESS_RULES}")
+        self.success = success
         self._succeeded = False
 
     def reset(self, **kwargs):
@@ -80,7 +90,8 @@ class EpisodeSuccess(gym.Wrapper):
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        self._succeeded = self._succeeded or bool(info.get("success", 0.0))
+        step_success = bool(info.get("success", 0.0))
+        self._succeeded = step_success if self.success == "last" else self._succeeded or step_success
         if terminated or truncated:
             info["is_success"] = self._succeeded
         return obs, reward, terminated, truncated, info

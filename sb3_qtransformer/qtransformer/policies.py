@@ -15,6 +15,8 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, Flatten
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
+from sb3_qtransformer.qtransformer.precision import autocast, check_precision, uses_bf16
+
 KVCache = list[tuple[th.Tensor, th.Tensor]]
 
 
@@ -30,6 +32,19 @@ def actions_to_bins(scaled_actions: th.Tensor, n_bins: int) -> th.Tensor:
     """
     bins = th.floor((scaled_actions + 1.0) * (n_bins / 2.0)).long()
     return bins.clamp_(0, n_bins - 1)
+
+
+def rbf_basis(n_bins: int, n_basis: int) -> th.Tensor:
+    """(K, M) normalized Gaussian bumps over the bin centres: row k weighs M evenly spaced centres.
+
+    ``Q(k) = sum_j c_j basis[k, j]`` interpolates M values ``c_j`` smoothly across the K bins, so one
+    sample trains the Q-values of every bin near the one it took.
+    """
+    centres = th.linspace(-1.0, 1.0, n_basis)  # (M,)
+    width = 2.0 / max(n_basis - 1, 1)
+    bins = bins_to_actions(th.arange(n_bins), n_bins)  # (K,)
+    bumps = th.exp(-0.5 * ((bins[:, None] - centres[None, :]) / width) ** 2)  # (K, M)
+    return bumps / bumps.sum(dim=1, keepdim=True)
 
 
 def bins_to_actions(bins: th.Tensor, n_bins: int) -> th.Tensor:
@@ -120,6 +135,9 @@ class QTransformerNetwork(BasePolicy):
     :param state_net_arch: hidden sizes of the MLP from features to the state token
     :param n_q_heads: 1, or 2 for twin Q-heads (their minimum is used)
     :param dueling: dueling head, ``Q = V + A - mean(A)`` per dimension
+    :param bin_basis: ``None``: one output per bin (Q-Transformer); M: M smooth basis functions per
+        dimension, interpolated across the bins (``rbf_basis``), so neighbouring bins share what they learn
+    :param precision: "auto" (bf16 autocast where the hardware runs it fast), "bf16" or "fp32"
     :param normalize_images: as in SB3
     """
 
@@ -140,11 +158,14 @@ class QTransformerNetwork(BasePolicy):
         state_net_arch: list[int] | None = None,
         n_q_heads: int = 2,
         dueling: bool = False,
+        bin_basis: int | None = None,
+        precision: str = "auto",
         normalize_images: bool = True,
     ):
         super().__init__(
             observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
         )
+        self.precision = check_precision(precision)
         self.n_dims = int(np.prod(action_space.shape))
         self.n_bins = n_bins
         self.n_q_heads = n_q_heads
@@ -159,8 +180,12 @@ class QTransformerNetwork(BasePolicy):
         nn.init.normal_(self.position_embedding, std=0.02)
         self.blocks = nn.ModuleList([TransformerBlock(d_model, n_heads, ff_mult, dropout) for _ in range(n_layers)])
         self.ln_final = nn.LayerNorm(d_model)
-        self.advantage_head = nn.Linear(d_model, n_q_heads * n_bins)
+        self.bin_basis = bin_basis
+        n_outputs = n_bins if bin_basis is None else bin_basis
+        self.advantage_head = nn.Linear(d_model, n_q_heads * n_outputs)
         self.value_head = nn.Linear(d_model, n_q_heads) if dueling else None
+        if bin_basis is not None:
+            self.register_buffer("basis", rbf_basis(n_bins, bin_basis).T.contiguous(), persistent=False)  # (M, K)
 
     # --- building blocks ---------------------------------------------------------------------
     def state_token(self, obs: PyTorchObs) -> th.Tensor:
@@ -175,10 +200,16 @@ class QTransformerNetwork(BasePolicy):
         positions = self.position_embedding[first_dim + 1 : first_dim + 1 + n_tokens]
         return self.action_embedding(bins + offsets) + positions
 
+    def bf16(self) -> bool:
+        """Whether the transformer body runs under bf16 autocast (the Q-head never does)."""
+        return uses_bf16(self.precision, self.position_embedding.device)
+
     def q_head(self, hidden: th.Tensor) -> th.Tensor:
-        """(B, T, D) -> Q-values (B, T, H, K)."""
-        hidden = self.ln_final(hidden)
-        advantages = self.advantage_head(hidden).unflatten(-1, (self.n_q_heads, self.n_bins))
+        """(B, T, D) -> Q-values (B, T, H, K), in fp32."""
+        hidden = self.ln_final(hidden.float())
+        advantages = self.advantage_head(hidden).unflatten(-1, (self.n_q_heads, -1))  # (B, T, H, K or M)
+        if self.bin_basis is not None:
+            advantages = advantages @ self.basis  # (B, T, H, M) @ (M, K) -> (B, T, H, K)
         if self.value_head is None:
             return advantages
         values = self.value_head(hidden).unsqueeze(-1)  # (B, T, H, 1)
@@ -199,13 +230,15 @@ class QTransformerNetwork(BasePolicy):
         :param action_bins: bins of the taken actions (B, N); the last one is not an input
         :return: Q-values (B, N, H, K)
         """
-        tokens = th.cat([self.state_token(obs), self.action_tokens(action_bins[:, : self.n_dims - 1])], dim=1)
-        hidden, _ = self._run_blocks(tokens)  # (B, N, D)
+        with autocast(self.bf16(), self.position_embedding.device):
+            tokens = th.cat([self.state_token(obs), self.action_tokens(action_bins[:, : self.n_dims - 1])], dim=1)
+            hidden, _ = self._run_blocks(tokens)  # (B, N, D)
         return self.q_head(hidden)
 
     def first_dim_q_values(self, obs: PyTorchObs) -> th.Tensor:
         """Q-values of dimension 1 only, (B, H, K): position 0 sees only the state token."""
-        hidden, _ = self._run_blocks(self.state_token(obs))
+        with autocast(self.bf16(), self.position_embedding.device):
+            hidden, _ = self._run_blocks(self.state_token(obs))
         return self.q_head(hidden)[:, 0]
 
     def greedy_bins(self, obs: PyTorchObs) -> th.Tensor:
@@ -217,14 +250,17 @@ class QTransformerNetwork(BasePolicy):
             return self._greedy_bins(obs)
 
     def _greedy_bins(self, obs: PyTorchObs) -> th.Tensor:
-        tokens = self.state_token(obs)  # (B, 1, D)
+        bf16, device = self.bf16(), self.position_embedding.device
+        with autocast(bf16, device):
+            tokens = self.state_token(obs)  # (B, 1, D)
         # every possible action token at once, so each step is a single lookup: (N-1, K, D)
         token_table = self.action_embedding.weight.view(-1, self.n_bins, tokens.shape[-1])
         token_table = token_table + self.position_embedding[1:, None]
         kv_caches: KVCache | None = None
         chosen = []
         for dim in range(self.n_dims):
-            hidden, kv_caches = self._run_blocks(tokens, kv_caches)
+            with autocast(bf16, device):
+                hidden, kv_caches = self._run_blocks(tokens, kv_caches)
             q_values = self.q_head(hidden)[:, 0].amin(dim=1)  # (B, K), min over Q-heads
             best = q_values.argmax(dim=1)  # (B,)
             chosen.append(best)
@@ -237,7 +273,13 @@ class QTransformerNetwork(BasePolicy):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        data.update(n_bins=self.n_bins, n_q_heads=self.n_q_heads, dueling=self.dueling)
+        data.update(
+            n_bins=self.n_bins,
+            n_q_heads=self.n_q_heads,
+            dueling=self.dueling,
+            bin_basis=self.bin_basis,
+            precision=self.precision,
+        )
         return data
 
 
@@ -258,6 +300,9 @@ class QTransformerPolicy(BasePolicy):
     :param state_net_arch: hidden sizes of the state-token MLP
     :param n_q_heads: 1, or 2 for twin Q-heads
     :param dueling: use a dueling head
+    :param bin_basis: ``None`` (a Q-value per bin) or the number of smooth basis functions per dimension
+    :param precision: "auto" (bf16 autocast for the transformer where the hardware runs it fast: AMX or
+        AVX512-BF16 CPUs, CUDA GPUs with bf16), "bf16", or "fp32" (off)
     :param features_extractor_class: SB3 features extractor class
     :param features_extractor_kwargs: its keyword arguments
     :param normalize_images: as in SB3
@@ -282,6 +327,8 @@ class QTransformerPolicy(BasePolicy):
         state_net_arch: list[int] | None = None,
         n_q_heads: int = 2,
         dueling: bool = False,
+        bin_basis: int | None = None,
+        precision: str = "auto",
         features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
         features_extractor_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
@@ -290,6 +337,8 @@ class QTransformerPolicy(BasePolicy):
     ):
         if not isinstance(n_bins, (int, np.integer)) or n_bins < 2:
             raise ValueError(f"n_bins must be an integer >= 2, got {n_bins!r}")
+        if bin_basis is not None and (int(bin_basis) != bin_basis or not 2 <= bin_basis <= n_bins):
+            raise ValueError(f"bin_basis must be None or an integer in [2, n_bins={n_bins}], got {bin_basis!r}")
         if n_q_heads not in (1, 2):
             raise ValueError(f"n_q_heads must be 1 or 2 (twin Q-heads), got {n_q_heads!r}")
         super().__init__(
@@ -315,6 +364,8 @@ class QTransformerPolicy(BasePolicy):
             "state_net_arch": state_net_arch,
             "n_q_heads": n_q_heads,
             "dueling": dueling,
+            "bin_basis": bin_basis,
+            "precision": check_precision(precision),
             "normalize_images": normalize_images,
         }
         self._build(lr_schedule)

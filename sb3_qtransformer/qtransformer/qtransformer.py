@@ -1,6 +1,7 @@
 """Q-Transformer (Chebotar et al., 2023) as an SB3 off-policy algorithm, following section 4.1 of
 "Scalability and Noise Resilience in Q-Transformer" (equations 1-10)."""
 
+import warnings
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -13,6 +14,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
 from stable_baselines3.common.utils import LinearSchedule, polyak_update
 
+from sb3_qtransformer.qtransformer.buffers import MCReturnNStepReplayBuffer, MCReturnReplayBuffer
 from sb3_qtransformer.qtransformer.policies import (
     MlpPolicy,
     QTransformerNetwork,
@@ -24,6 +26,7 @@ from sb3_qtransformer.qtransformer.policies import (
 SelfQTransformer = TypeVar("SelfQTransformer", bound="QTransformer")
 
 TD_LOSSES = ("mse", "huber")
+SAME_STEP_TARGETS = ("online", "target")
 REGULARIZERS = ("cql", "min_value", "none")
 
 
@@ -82,6 +85,12 @@ class QTransformer(OffPolicyAlgorithm):
     :param eta: weight of the conservative term (eq. 8)
     :param min_q_value: value the "min_value" regulariser pushes towards (the lowest return)
     :param max_grad_norm: maximum gradient norm (``None``: no clipping)
+    :param same_step_target: network giving the within-step maxima of eq. 9 (dimension i < N):
+        "online" (the online network's detached Q-values, already computed for the loss: no lag between
+        dimensions) or "target" (the EMA target network, as Q-Transformer: one target lag per dimension)
+    :param reward_scale: factor on every reward in the targets (keeps Q-values in a range the network fits)
+    :param mc_return_bound: clamp the targets from below by the discounted return the data obtained
+        (Q-Transformer's Monte-Carlo lower bound; valid for non-negative rewards, such as MetaWorld's)
     :param stats_window_size: window size of the rollout logging
     :param tensorboard_log: log location for tensorboard (``None``: no logging)
     :param policy_kwargs: policy keyword arguments (``n_bins``, ``d_model``, ``n_layers``, ...)
@@ -122,6 +131,9 @@ class QTransformer(OffPolicyAlgorithm):
         eta: float = 0.1,
         min_q_value: float = 0.0,
         max_grad_norm: float | None = 10.0,
+        same_step_target: str = "online",
+        reward_scale: float = 1.0,
+        mc_return_bound: bool = False,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -134,6 +146,10 @@ class QTransformer(OffPolicyAlgorithm):
             raise ValueError(f"Unknown td_loss {td_loss!r}; choose one of {TD_LOSSES}")
         if regularizer not in REGULARIZERS:
             raise ValueError(f"Unknown regularizer {regularizer!r}; choose one of {REGULARIZERS}")
+        if same_step_target not in SAME_STEP_TARGETS:
+            raise ValueError(f"Unknown same_step_target {same_step_target!r}; choose one of {SAME_STEP_TARGETS}")
+        if not reward_scale > 0:
+            raise ValueError(f"reward_scale must be > 0, got {reward_scale}")
         if eta < 0:
             raise ValueError(f"eta must be >= 0, got {eta}")
         if target_update_interval < 1:
@@ -177,6 +193,9 @@ class QTransformer(OffPolicyAlgorithm):
         self.eta = eta
         self.min_q_value = min_q_value
         self.max_grad_norm = max_grad_norm
+        self.same_step_target = same_step_target
+        self.reward_scale = reward_scale
+        self.mc_return_bound = mc_return_bound
         # "epsilon" of the epsilon-greedy exploration
         self.exploration_rate = 0.0
 
@@ -197,7 +216,14 @@ class QTransformer(OffPolicyAlgorithm):
             )
 
     def _setup_model(self) -> None:
-        super()._setup_model()
+        if self.mc_return_bound and self.replay_buffer_class is None:
+            self.replay_buffer_class = MCReturnNStepReplayBuffer if self.n_steps > 1 else MCReturnReplayBuffer
+            self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "gamma": self.gamma}
+            if self.n_steps > 1:
+                self.replay_buffer_kwargs["n_steps"] = self.n_steps
+        with warnings.catch_warnings():  # our n-step buffer above is set up with n_steps
+            warnings.filterwarnings("ignore", message="`n_steps=.*` is ignored because a custom")
+            super()._setup_model()
         self._create_aliases()
         self.exploration_schedule = LinearSchedule(
             self.exploration_initial_eps, self.exploration_final_eps, self.exploration_fraction
@@ -222,12 +248,19 @@ class QTransformer(OffPolicyAlgorithm):
         rewards: th.Tensor,
         dones: th.Tensor,
         discounts: th.Tensor | float,
+        same_step_q: th.Tensor | None = None,
     ) -> th.Tensor:
-        """Targets of eq. 9 from the target network, min over twin Q-heads, shape (B, N)."""
+        """Targets of eq. 9, min over twin Q-heads, shape (B, N).
+
+        The next state's value always comes from the target network. The within-step maxima (i < N) come
+        from ``same_step_q`` (B, N, H, K) when given (the online network's detached Q-values, see
+        ``same_step_target``), else from the target network too.
+        """
         with th.no_grad():
             # i < N: max over bins of dimension i+1 given the dataset's a^{1:i}
-            q_same_state = self.q_net_target(observations, action_bins)  # (B, N, H, K)
-            next_dim_q_max = q_same_state[:, 1:].amin(dim=2).amax(dim=2)  # (B, N-1)
+            if same_step_q is None:
+                same_step_q = self.q_net_target(observations, action_bins)  # (B, N, H, K)
+            next_dim_q_max = same_step_q[:, 1:].amin(dim=2).amax(dim=2)  # (B, N-1)
             # i = N: bootstrap from dimension 1 of the next state (needs the state token only)
             q_next_state = self.q_net_target.first_dim_q_values(next_observations)  # (B, H, K)
             next_state_q_max = q_next_state.amin(dim=1).amax(dim=1, keepdim=True)  # (B, 1)
@@ -264,16 +297,20 @@ class QTransformer(OffPolicyAlgorithm):
                 )
             action_bins = actions_to_bins(replay_data.actions.flatten(1), self.n_bins)  # (B, N)
 
+            q_values = self.q_net(replay_data.observations, action_bins)  # (B, N, H, K)
             targets = self.compute_targets(
                 replay_data.observations,
                 action_bins,
                 replay_data.next_observations,
-                replay_data.rewards,
+                replay_data.rewards * self.reward_scale,
                 replay_data.dones,
                 discounts,
+                same_step_q=q_values.detach() if self.same_step_target == "online" else None,
             )  # (B, N)
+            if self.mc_return_bound and hasattr(replay_data, "mc_returns"):
+                # Q(s, a^{1:i}) >= Q(s, a) >= the return the data obtained (Q-Transformer's lower bound)
+                targets = targets.maximum(replay_data.mc_returns * self.reward_scale)
 
-            q_values = self.q_net(replay_data.observations, action_bins)  # (B, N, H, K)
             index = action_bins[:, :, None, None].expand(-1, -1, q_values.shape[2], 1)
             q_taken = q_values.gather(dim=3, index=index).squeeze(3)  # (B, N, H)
             targets = targets.unsqueeze(2).expand_as(q_taken)

@@ -1,0 +1,47 @@
+"""Mixed precision: bf16 autocast for the transformer's matmuls where the hardware runs bf16 fast.
+
+Weights stay fp32 (the optimizer's master copy); the final LayerNorm, the Q-head, the targets, the
+losses and the argmax over bins run in fp32, so Q-values keep fp32 resolution.
+"""
+
+import contextlib
+import functools
+from pathlib import Path
+
+import torch as th
+
+PRECISIONS = ("auto", "bf16", "fp32")
+
+
+@functools.cache
+def bf16_supported(device_type: str) -> bool:
+    """Whether bf16 matmuls are fast on this device: AMX or AVX512-BF16 on CPU, bf16 support on CUDA."""
+    if device_type == "cuda":
+        return th.cuda.is_available() and th.cuda.is_bf16_supported()
+    if device_type != "cpu":
+        return False
+    for probe in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"):
+        check = getattr(th.cpu, probe, None)
+        if check is not None and check():
+            return True
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
+def check_precision(precision: str) -> str:
+    if precision not in PRECISIONS:
+        raise ValueError(f"Unknown precision {precision!r}; choose one of {PRECISIONS}")
+    return precision
+
+
+def uses_bf16(precision: str, device: th.device) -> bool:
+    """``"auto"`` is bf16 where ``bf16_supported``; ``"bf16"`` forces it; ``"fp32"`` turns it off."""
+    return precision == "bf16" or (precision == "auto" and bf16_supported(device.type))
+
+
+def autocast(enabled: bool, device: th.device) -> contextlib.AbstractContextManager:
+    """bf16 autocast on ``device`` when ``enabled``, else a no-op context."""
+    return th.autocast(device.type, dtype=th.bfloat16) if enabled else contextlib.nullcontext()
