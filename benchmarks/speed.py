@@ -6,6 +6,9 @@
 - FLOPs of one QTransformer update (counted by ``torch.utils.flop_counter``), its achieved GFLOP/s,
   and this machine's fp32 matmul peak measured with the same number of threads.
 - ``predict`` latency (deterministic) at batch 1 and at a batch of n agents, median over calls.
+- Update time at batch 256 / 512 / 2048 for the default and the paper's network (``--protocol paper``
+  kwargs), fp32 vs bf16 autocast, against the old path (fp32, within-step maxima from a forward
+  pass of the target network), with this machine's fp32 and bf16 matmul peaks.
 
     python benchmarks/speed.py --threads 1
 """
@@ -22,6 +25,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from sb3_qtransformer import QTransformer
 from sb3_qtransformer.envs import make_agents
+from sb3_qtransformer.protocols import get_protocol
 
 COMMON = {"batch_size": 256, "train_freq": 1, "gradient_steps": 1, "learning_starts": 1000}
 
@@ -36,8 +40,8 @@ def learn_speed(model, steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def matmul_peak(size: int = 1024, repeats: int = 20) -> float:
-    a, b = th.randn(size, size), th.randn(size, size)
+def matmul_peak(size: int = 1024, repeats: int = 20, dtype: th.dtype = th.float32) -> float:
+    a, b = th.randn(size, size, dtype=dtype), th.randn(size, size, dtype=dtype)
     a @ b
     start = time.perf_counter()
     for _ in range(repeats):
@@ -56,6 +60,39 @@ def time_train(model, n: int = 50) -> float:
     start = time.perf_counter()
     model.train(n, COMMON["batch_size"])
     return (time.perf_counter() - start) / n
+
+
+UPDATE_PATHS = {  # name: (QTransformer kwargs, policy kwargs)
+    "old (fp32, target-net maxima)": ({"same_step_target": "target"}, {"precision": "fp32"}),
+    "fp32": ({}, {"precision": "fp32"}),
+    "bf16": ({}, {"precision": "bf16"}),
+}
+
+
+def update_table(batches: tuple[int, ...] = (256, 512, 2048)) -> None:
+    """ms per update and its ratio to the old path, for the default and the paper's network."""
+    env = make_agents("door-unlock-v3", 1, seed=0)
+    for network, base in (("default", {}), ("paper", get_protocol("paper").algo_kwargs(1))):
+        print(f"\n## update time, {network} network (ms per update; speed-up vs old path)")
+        print("batch  " + "  ".join(f"{name:>30s}" for name in UPDATE_PATHS))
+        times: dict[str, dict[int, float]] = {}
+        for name, (algo_kwargs, policy_kwargs) in UPDATE_PATHS.items():
+            kwargs = {**base, **algo_kwargs, "learning_starts": 0}
+            kwargs["policy_kwargs"] = {**base.get("policy_kwargs", {}), **policy_kwargs}
+            model = QTransformer("MlpPolicy", env, seed=0, **kwargs)
+            model.learn(300)
+            times[name] = {}
+            for batch in batches:
+                n = max(3, 5120 // batch)
+                model.train(2, batch)
+                start = time.perf_counter()
+                model.train(n, batch)
+                times[name][batch] = (time.perf_counter() - start) / n * 1e3
+        old = next(iter(UPDATE_PATHS))
+        for batch in batches:
+            cells = [f"{times[name][batch]:8.1f} ms ({times[old][batch] / times[name][batch]:4.2f}x)" for name in times]
+            print(f"{batch:5d}  " + "  ".join(f"{cell:>30s}" for cell in cells))
+    env.close()
 
 
 def latency_ms(model, obs: np.ndarray, n: int = 300) -> float:
@@ -96,8 +133,10 @@ def main() -> None:
     print("\n## update step")
     print(f"QT FLOPs per update: {flops / 1e9:.3f} GFLOP; {seconds['qtransformer'] * 1e3:.1f} ms per update")
     print(f"SAC: {seconds['sac'] * 1e3:.1f} ms per update")
-    print(f"QT achieved {flops / seconds['qtransformer'] / 1e9:.1f} GFLOP/s; fp32 matmul peak {peak:.1f} GFLOP/s "
-          f"({100 * flops / seconds['qtransformer'] / 1e9 / peak:.0f}% of peak)")  # fmt: skip
+    bf16_peak = matmul_peak(dtype=th.bfloat16)
+    achieved = flops / seconds["qtransformer"] / 1e9
+    print(f"QT achieved {achieved:.1f} GFLOP/s; fp32 matmul peak {peak:.1f} GFLOP/s ({100 * achieved / peak:.0f}%)")
+    print(f"bf16 matmul peak {bf16_peak:.1f} GFLOP/s")
 
     print("\n## predict latency, deterministic (median ms)")
     obs_space = qt.observation_space
@@ -105,6 +144,8 @@ def main() -> None:
         obs = np.stack([obs_space.sample() for _ in range(batch)]) if batch > 1 else obs_space.sample()
         qt_ms, sac_ms = latency_ms(qt, obs), latency_ms(models["sac"], obs)
         print(f"batch {batch:2d}: QT {qt_ms:.3f} ms, SAC {sac_ms:.3f} ms, ratio {qt_ms / sac_ms:.2f}")
+
+    update_table()
 
 
 if __name__ == "__main__":

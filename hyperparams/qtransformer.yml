@@ -60,3 +60,7 @@ Pendulum-v1:
   batch_size: 256
   exploration_fraction: 0.2
   policy_kwargs: "dict(n_bins=64)"
+
+# The paper's own setup (200-step episodes with action repeat 2, last-step success, n_timesteps in raw
+# env steps of one agent, batch 512 x n_envs, LR / n_envs, its network): hyperparams/qtransformer_paper.yml,
+# used with `-conf hyperparams/qtransformer_paper.yml`; its `protocol: paper` key switches it on.

@@ -58,13 +58,21 @@ def add_train_parser(sub) -> None:
     )
     p.add_argument("--eval-episodes", type=int, default=10, help="deterministic episodes per evaluation")
     p.add_argument("--device", default="auto")
+    p.add_argument(
+        "--threads", type=int, default=None, help="torch CPU threads (default: torch's; 1 per run when running several)"
+    )
     p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="QTransformer kwargs")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if the folder holds a run")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    import torch as th
+
     from sb3_qtransformer.run import RunConfig, summary_line, train_run
+
+    if args.threads is not None:
+        th.set_num_threads(args.threads)
 
     try:
         timesteps, eval_freq = DEFAULT_BUDGETS[args.protocol]

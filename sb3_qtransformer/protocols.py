@@ -65,10 +65,14 @@ class Protocol:
     def algo_kwargs(self, n_agents: int, hyperparams: dict[str, Any] | None = None) -> dict[str, Any]:
         """``QTransformer`` kwargs for ``n_agents``: the protocol's, then ``hyperparams`` on top.
 
-        Per-agent quantities (batch size, random decisions) and the LR division are applied after the
-        merge, so a ``batch_size`` or ``learning_rate`` given in ``hyperparams`` is still per agent.
+        ``policy_kwargs`` merge key by key. Per-agent quantities (batch size, random decisions) and the LR
+        division are applied after the merge, so a ``batch_size`` or ``learning_rate`` given in
+        ``hyperparams`` is still per agent.
         """
-        kwargs = {**self.hyperparams, **(hyperparams or {})}
+        hyperparams = hyperparams or {}
+        kwargs = {**self.hyperparams, **hyperparams}
+        if "policy_kwargs" in self.hyperparams and "policy_kwargs" in hyperparams:  # merged one level deep
+            kwargs["policy_kwargs"] = {**self.hyperparams["policy_kwargs"], **hyperparams["policy_kwargs"]}
         if self.batch_size_per_agent is not None:
             kwargs["batch_size"] = kwargs.pop("batch_size", self.batch_size_per_agent) * n_agents
         if self.learning_starts_per_agent is not None:

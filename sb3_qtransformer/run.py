@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import torch as th
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback
 
 from sb3_qtransformer.envs import check_task, make_agents
 from sb3_qtransformer.evaluation import CSV_FIELDS, EvalCSVCallback
@@ -87,6 +87,22 @@ class SaveLatest(BaseCallback):
     def _on_step(self) -> bool:
         self.model.save(self.path)
         return True
+
+
+class EvalProgressBar(ProgressBarCallback):
+    """SB3's progress bar, with the latest evaluation's success rate (and its step) as its description."""
+
+    def __init__(self, evaluation: EvalCSVCallback):
+        super().__init__()
+        self.evaluation = evaluation
+        self._shown = 0
+
+    def _on_step(self) -> bool:
+        if len(self.evaluation.rows) != self._shown:
+            self._shown = len(self.evaluation.rows)
+            row = self.evaluation.rows[-1]
+            self.pbar.set_description(f"success {row['success_rate']:.2f} @ {row['step']:,}")
+        return super()._on_step()
 
 
 def _drop_rows_after(csv_path: Path, timesteps: int) -> None:
@@ -167,10 +183,12 @@ def train_run(
         callbacks: list[BaseCallback] = [evaluation]
         if config.lr_schedule is not None:
             callbacks.append(LRScheduleCallback(config.lr_schedule, n_agents=config.agents))
+        if progress_bar:
+            callbacks.append(EvalProgressBar(evaluation))
         start_step, start = model.num_timesteps, time.perf_counter()
         remaining = total_timesteps - model.num_timesteps
         if remaining > 0:
-            model.learn(remaining, callback=callbacks, reset_num_timesteps=False, progress_bar=progress_bar)
+            model.learn(remaining, callback=callbacks, reset_num_timesteps=False)
         else:
             evaluation.init_callback(model)
         wall = time.perf_counter() - start

@@ -6,6 +6,8 @@ point, and these dicts are shared objects), and swaps in an ``ExperimentManager`
 users trip on:
 
 - hyperparameters default to this project's ``hyperparams/qtransformer.yml``;
+- a ``protocol:`` key (``default`` or ``paper``, see ``sb3_qtransformer.protocols``) sets up the env,
+  counts ``n_timesteps`` the protocol's way and adds its hyperparameters under the YAML's;
 - ``env_kwargs`` from the YAML reach the eval env too (rl-zoo3 passes them only when given on the
   command line);
 - when tuning, a trial that raises is recorded as failed (its error in the trial's user attributes)
@@ -31,6 +33,7 @@ from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
 from stable_baselines3.common.callbacks import EvalCallback
 
 import sb3_qtransformer.envs  # noqa: F401  (registers the MetaWorld/<task> ids)
+from sb3_qtransformer.protocols import get_protocol
 from sb3_qtransformer.qtransformer import QTransformer
 
 ALGO = "qtransformer"
@@ -112,10 +115,16 @@ class QTExperimentManager(ExperimentManager):
             self.no_optim_plots = True
 
     def _preprocess_hyperparams(self, hyperparams: dict[str, Any]):
-        result = super()._preprocess_hyperparams(hyperparams)
+        protocol = get_protocol(hyperparams.pop("protocol", "default"))
+        algo_kwargs, *rest = super()._preprocess_hyperparams(hyperparams)
+        # the protocol's env, budget (n_timesteps counted its way) and per-agent hyperparameters
+        if protocol.name != "default":
+            self.env_kwargs = {**protocol.env_kwargs(), **self.env_kwargs}
+        self.n_timesteps = protocol.sb3_timesteps(self.n_timesteps, self.n_envs)
+        algo_kwargs = protocol.algo_kwargs(self.n_envs, algo_kwargs)
         if self._eval_env_kwargs_args is None:
             self.eval_env_kwargs = self.env_kwargs  # YAML env_kwargs reach the eval env too
-        return result
+        return (algo_kwargs, *rest)
 
     def objective(self, trial: optuna.Trial) -> float:
         try:

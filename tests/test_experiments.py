@@ -48,8 +48,9 @@ def test_paper_study_grids(name, cells, paper_cells):
     assert len(smoke) == cells and len(paper) == paper_cells
     assert len({c.run_id for c in paper}) == paper_cells
     assert {c.seed for c in paper} == set(range(6))
-    steps = 600_000 if name == "auc_tasks" else 300_000
+    steps = 300_000 if name == "lr_schedules_agents" else 600_000  # section 5: T = 300k; section 6: 600k
     assert all(c.config.timesteps == steps for c in paper)
+    assert all(c.config.protocol == "paper" for c in smoke + paper)  # x-axes in env steps of one agent
 
 
 def test_expansion_values_and_budget_merge():

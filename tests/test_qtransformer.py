@@ -187,3 +187,17 @@ def test_solves_contextual_task_that_needs_autoregression():
         obs = th.tensor([[1.0], [1.0]])
         q = model.q_net(obs, th.tensor([[3, 0], [0, 0]]))[:, 1].amin(dim=1)  # (2, K)
     assert q[0].argmax().item() == 3 and q[1].argmax().item() == 0
+
+
+def test_solves_contextual_task_with_default_256_bins():
+    """The same task at QTransformer's defaults (256 bins): the sign of a2 must follow c and a1."""
+    model = QTransformer("MlpPolicy", ContextualProduct(), learning_starts=200, seed=0)
+    assert model.n_bins == 256
+    model.learn(2000)
+    for context in (-1.0, 1.0):
+        action, _ = model.predict(np.array([context], np.float32), deterministic=True)
+        assert context * action[0] * action[1] > 0.5  # a blind guess of the signs averages 0
+    with th.no_grad():  # dim 2's best bin switches side with the first dimension's bin
+        obs = th.tensor([[1.0], [1.0]])
+        q = model.q_net(obs, th.tensor([[255, 0], [0, 0]]))[:, 1].amin(dim=1)  # (2, K)
+    assert q[0].argmax().item() >= 128 > q[1].argmax().item()

@@ -170,3 +170,18 @@ def test_paper_tasks_have_entries():
     for task in ("door-unlock-v3", "hammer-v3", "reach-wall-v3", "plate-slide-v3"):
         assert f"MetaWorld/{task}" in entries
     assert {"Pendulum-v1", "default"} <= set(entries)
+
+
+def test_zoo_paper_protocol_config(tmp_path):
+    """`-conf hyperparams/qtransformer_paper.yml`: per-agent budget and batch, the paper's env and network."""
+    paper_file = HYPERPARAMS_FILE.parent / "qtransformer_paper.yml"
+    zoo("--env", "MetaWorld/reach-v3", "--gym-packages", "sb3_qtransformer.envs", "-conf", str(paper_file),
+        "-n", "400", "-f", "logs", "--eval-freq", "-1", "-params", "n_envs:2", "learning_starts:50", "batch_size:8",
+        "policy_kwargs:dict(n_bins=16,d_model=16,n_heads=2,n_layers=1)", cwd=tmp_path)  # fmt: skip
+    run = tmp_path / "logs" / "qtransformer" / "MetaWorld-reach-v3_1"
+    model = QTransformer.load(run / "MetaWorld-reach-v3.zip")
+    # 400 raw env steps of each agent = 200 decisions each, 2 agents
+    assert model.num_timesteps == 400 and model.n_envs == 2
+    assert model.batch_size == 16 and model.learning_starts == 100 and model.gamma == 0.98
+    assert model.learning_rate == pytest.approx(3e-4 / 2) and model.reward_scale == 0.5
+    assert model.q_net.n_bins == 16 and model.policy.optimizer.defaults["eps"] == 1e-5

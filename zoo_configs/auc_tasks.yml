@@ -2,6 +2,7 @@
 name: auc_tasks
 description: "Fig. 5 - AUC of success, hammer / reach-wall / door-unlock / plate-slide, noisy vs robust"
 base:
+  protocol: paper         # the paper's own setup: budgets and x-axis in raw env steps of one agent
   noise_mean: 0.0
   hyperparams: {}
 grid:

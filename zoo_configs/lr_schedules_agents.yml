@@ -3,6 +3,7 @@
 name: lr_schedules_agents
 description: "Fig. 2 - LR schedules x agents (DQT), door-unlock-v3, reward and success vs step"
 base:
+  protocol: paper         # the paper's own setup: budgets and x-axis in raw env steps of one agent
   task: door-unlock-v3
   hyperparams: {}        # QTransformer kwargs, as in hyperparams/qtransformer.yml (defaults if empty)
 grid:

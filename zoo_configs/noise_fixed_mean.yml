@@ -3,6 +3,7 @@
 name: noise_fixed_mean
 description: "Fig. 4 - noise with fixed mean mu = 0, sigma in {0.1, 1, 5, 10}; plain vs robust, door-unlock-v3"
 base:
+  protocol: paper         # the paper's own setup: budgets and x-axis in raw env steps of one agent
   task: door-unlock-v3
   noise_mean: 0.0
   hyperparams: {}
@@ -21,8 +22,8 @@ budgets:
     seeds: 1
     eval_freq: 3000
     eval_episodes: 5
-  paper:
-    timesteps: 300000
+  paper:                 # section 6: 1 agent, 600,000 env steps
+    timesteps: 600000
     seeds: 6
     eval_freq: 10000
     eval_episodes: 10

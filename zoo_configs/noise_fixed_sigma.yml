@@ -2,6 +2,7 @@
 name: noise_fixed_sigma
 description: "Fig. 4 - noise with fixed sigma = 1, mu in {1, 10, 14, 18, 20}; plain vs robust, door-unlock-v3"
 base:
+  protocol: paper         # the paper's own setup: budgets and x-axis in raw env steps of one agent
   task: door-unlock-v3
   noise_std: 1.0
   hyperparams: {}
@@ -20,8 +21,8 @@ budgets:
     seeds: 1
     eval_freq: 3000
     eval_episodes: 5
-  paper:
-    timesteps: 300000
+  paper:                 # section 6: 1 agent, 600,000 env steps
+    timesteps: 600000
     seeds: 6
     eval_freq: 10000
     eval_episodes: 10

@@ -15,7 +15,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, Flatten
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
-from sb3_qtransformer.qtransformer.precision import autocast, check_precision, uses_bf16
+from sb3_qtransformer.qtransformer.precision import BF16_MIN_DECODE_BATCH, autocast, check_precision, uses_bf16
 
 KVCache = list[tuple[th.Tensor, th.Tensor]]
 
@@ -135,8 +135,9 @@ class QTransformerNetwork(BasePolicy):
     :param state_net_arch: hidden sizes of the MLP from features to the state token
     :param n_q_heads: 1, or 2 for twin Q-heads (their minimum is used)
     :param dueling: dueling head, ``Q = V + A - mean(A)`` per dimension
-    :param bin_basis: ``None``: one output per bin (Q-Transformer); M: M smooth basis functions per
-        dimension, interpolated across the bins (``rbf_basis``), so neighbouring bins share what they learn
+    :param bin_basis: ``None``: one output and one input embedding per bin (Q-Transformer); M: M smooth
+        basis functions per dimension, interpolated across the bins (``rbf_basis``) for both the Q-values
+        and the action tokens, so neighbouring bins share what they learn
     :param precision: "auto" (bf16 autocast where the hardware runs it fast), "bf16" or "fp32"
     :param normalize_images: as in SB3
     """
@@ -158,7 +159,7 @@ class QTransformerNetwork(BasePolicy):
         state_net_arch: list[int] | None = None,
         n_q_heads: int = 2,
         dueling: bool = False,
-        bin_basis: int | None = None,
+        bin_basis: int | None = 32,
         precision: str = "auto",
         normalize_images: bool = True,
     ):
@@ -170,22 +171,22 @@ class QTransformerNetwork(BasePolicy):
         self.n_bins = n_bins
         self.n_q_heads = n_q_heads
         self.dueling = dueling
+        self.bin_basis = bin_basis if bin_basis is not None and bin_basis < n_bins else None
         state_net_arch = [256] if state_net_arch is None else state_net_arch
 
         self.state_encoder = nn.Sequential(*create_mlp(features_dim, d_model, state_net_arch, nn.ReLU))
         # One embedding table per previous action dimension, stored as one table with offsets.
-        self.action_embedding = nn.Embedding(max(self.n_dims - 1, 1) * n_bins, d_model)
-        self.register_buffer("dim_offsets", th.arange(max(self.n_dims - 1, 1)) * n_bins, persistent=False)
+        # One embedding table per previous action dimension (of its K bins, or of its M basis functions)
+        self.action_embedding = nn.Embedding(max(self.n_dims - 1, 1) * (self.bin_basis or n_bins), d_model)
         self.position_embedding = nn.Parameter(th.zeros(self.n_dims, d_model))
         nn.init.normal_(self.position_embedding, std=0.02)
         self.blocks = nn.ModuleList([TransformerBlock(d_model, n_heads, ff_mult, dropout) for _ in range(n_layers)])
         self.ln_final = nn.LayerNorm(d_model)
-        self.bin_basis = bin_basis
-        n_outputs = n_bins if bin_basis is None else bin_basis
+        n_outputs = n_bins if self.bin_basis is None else self.bin_basis
         self.advantage_head = nn.Linear(d_model, n_q_heads * n_outputs)
         self.value_head = nn.Linear(d_model, n_q_heads) if dueling else None
-        if bin_basis is not None:
-            self.register_buffer("basis", rbf_basis(n_bins, bin_basis).T.contiguous(), persistent=False)  # (M, K)
+        if self.bin_basis is not None:
+            self.register_buffer("basis", rbf_basis(n_bins, self.bin_basis).T.contiguous(), persistent=False)  # (M, K)
 
     # --- building blocks ---------------------------------------------------------------------
     def state_token(self, obs: PyTorchObs) -> th.Tensor:
@@ -196,20 +197,32 @@ class QTransformerNetwork(BasePolicy):
     def action_tokens(self, bins: th.Tensor, first_dim: int = 0) -> th.Tensor:
         """(B, T, D): tokens of action dimensions ``first_dim..first_dim+T-1`` (0-based) for positions after them."""
         n_tokens = bins.shape[1]
-        offsets = self.dim_offsets[first_dim : first_dim + n_tokens]
-        positions = self.position_embedding[first_dim + 1 : first_dim + 1 + n_tokens]
-        return self.action_embedding(bins + offsets) + positions
+        dims = th.arange(first_dim, first_dim + n_tokens, device=bins.device)
+        return self.action_token_table()[dims, bins]  # (B, T, D)
+
+    def action_token_table(self) -> th.Tensor:
+        """(N-1, K, D): the token of every bin of every previous dimension, position embedding included.
+
+        With ``bin_basis`` a bin's embedding interpolates those of the basis functions, as its Q-value does.
+        """
+        table = self.action_embedding.weight.unflatten(0, (max(self.n_dims - 1, 1), -1))  # (N-1, K or M, D)
+        if self.bin_basis is not None:
+            table = self.basis.T @ table  # (K, M) @ (N-1, M, D) -> (N-1, K, D)
+        return table + self.position_embedding[1:, None]
 
     def bf16(self) -> bool:
         """Whether the transformer body runs under bf16 autocast (the Q-head never does)."""
-        return uses_bf16(self.precision, self.position_embedding.device)
+        return uses_bf16(self.precision, self.position_embedding.device, self.position_embedding.shape[1])
 
     def q_head(self, hidden: th.Tensor) -> th.Tensor:
         """(B, T, D) -> Q-values (B, T, H, K), in fp32."""
         hidden = self.ln_final(hidden.float())
-        advantages = self.advantage_head(hidden).unflatten(-1, (self.n_q_heads, -1))  # (B, T, H, K or M)
+        weight, bias = self.advantage_head.weight, self.advantage_head.bias
         if self.bin_basis is not None:
-            advantages = advantages @ self.basis  # (B, T, H, M) @ (M, K) -> (B, T, H, K)
+            # fold the basis into the head: (H*M, D) -> (H*K, D), one linear layer either way
+            weight = (self.basis.T @ weight.unflatten(0, (self.n_q_heads, -1))).flatten(0, 1)  # (K,M)@(H,M,D)
+            bias = (bias.unflatten(0, (self.n_q_heads, -1)) @ self.basis).flatten()  # (H,M)@(M,K)
+        advantages = F.linear(hidden, weight, bias).unflatten(-1, (self.n_q_heads, self.n_bins))  # (B, T, H, K)
         if self.value_head is None:
             return advantages
         values = self.value_head(hidden).unsqueeze(-1)  # (B, T, H, 1)
@@ -250,12 +263,13 @@ class QTransformerNetwork(BasePolicy):
             return self._greedy_bins(obs)
 
     def _greedy_bins(self, obs: PyTorchObs) -> th.Tensor:
-        bf16, device = self.bf16(), self.position_embedding.device
+        batch = len(next(iter(obs.values()))) if isinstance(obs, dict) else len(obs)
+        bf16 = self.bf16() and batch >= BF16_MIN_DECODE_BATCH  # one-token steps: casts cost more than they save
+        device = self.position_embedding.device
         with autocast(bf16, device):
             tokens = self.state_token(obs)  # (B, 1, D)
         # every possible action token at once, so each step is a single lookup: (N-1, K, D)
-        token_table = self.action_embedding.weight.view(-1, self.n_bins, tokens.shape[-1])
-        token_table = token_table + self.position_embedding[1:, None]
+        token_table = self.action_token_table()
         kv_caches: KVCache | None = None
         chosen = []
         for dim in range(self.n_dims):
@@ -327,7 +341,7 @@ class QTransformerPolicy(BasePolicy):
         state_net_arch: list[int] | None = None,
         n_q_heads: int = 2,
         dueling: bool = False,
-        bin_basis: int | None = None,
+        bin_basis: int | None = 32,
         precision: str = "auto",
         features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
         features_extractor_kwargs: dict[str, Any] | None = None,
@@ -337,8 +351,10 @@ class QTransformerPolicy(BasePolicy):
     ):
         if not isinstance(n_bins, (int, np.integer)) or n_bins < 2:
             raise ValueError(f"n_bins must be an integer >= 2, got {n_bins!r}")
-        if bin_basis is not None and (int(bin_basis) != bin_basis or not 2 <= bin_basis <= n_bins):
-            raise ValueError(f"bin_basis must be None or an integer in [2, n_bins={n_bins}], got {bin_basis!r}")
+        if bin_basis is not None and (int(bin_basis) != bin_basis or bin_basis < 2):
+            raise ValueError(f"bin_basis must be None or an integer >= 2, got {bin_basis!r}")
+        if bin_basis is not None and bin_basis >= n_bins:
+            bin_basis = None  # as many basis functions as bins: plain per-bin outputs
         if n_q_heads not in (1, 2):
             raise ValueError(f"n_q_heads must be 1 or 2 (twin Q-heads), got {n_q_heads!r}")
         super().__init__(

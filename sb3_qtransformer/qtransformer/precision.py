@@ -2,6 +2,11 @@
 
 Weights stay fp32 (the optimizer's master copy); the final LayerNorm, the Q-head, the targets, the
 losses and the argmax over bins run in fp32, so Q-values keep fp32 resolution.
+
+Measured on a 2-core AMX Xeon (``benchmarks/speed.py``): bf16 speeds up an update of the paper's
+network (width 128, 2 layers) by about 20%, but not the default one (width 64), whose update is
+bound by small element-wise ops, and it slows the one-token greedy decode at small batches (casts
+dominate). So ``"auto"`` turns it on for widths >= ``BF16_MIN_WIDTH`` and decodes small batches in fp32.
 """
 
 import contextlib
@@ -11,6 +16,8 @@ from pathlib import Path
 import torch as th
 
 PRECISIONS = ("auto", "bf16", "fp32")
+BF16_MIN_WIDTH = 128  # "auto": narrower networks gain nothing from bf16 here
+BF16_MIN_DECODE_BATCH = 256  # greedy decoding of smaller batches runs in fp32
 
 
 @functools.cache
@@ -37,9 +44,12 @@ def check_precision(precision: str) -> str:
     return precision
 
 
-def uses_bf16(precision: str, device: th.device) -> bool:
-    """``"auto"`` is bf16 where ``bf16_supported``; ``"bf16"`` forces it; ``"fp32"`` turns it off."""
-    return precision == "bf16" or (precision == "auto" and bf16_supported(device.type))
+def uses_bf16(precision: str, device: th.device, width: int) -> bool:
+    """``"auto"`` is bf16 where ``bf16_supported`` and ``width >= BF16_MIN_WIDTH``; ``"bf16"`` forces it;
+    ``"fp32"`` turns it off."""
+    if precision == "auto":
+        return width >= BF16_MIN_WIDTH and bf16_supported(device.type)
+    return precision == "bf16"
 
 
 def autocast(enabled: bool, device: th.device) -> contextlib.AbstractContextManager:

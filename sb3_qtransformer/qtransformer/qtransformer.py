@@ -9,6 +9,7 @@ import torch as th
 import torch.nn.functional as F
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
@@ -71,6 +72,8 @@ class QTransformer(OffPolicyAlgorithm):
     :param gamma: discount factor
     :param train_freq: update the model every ``train_freq`` steps, or a tuple like ``(5, "step")``
     :param gradient_steps: gradient steps after each rollout (-1: as many as env steps)
+    :param action_noise: noise added to the (epsilon-greedy) action in [-1, 1] at every step, as in SB3's
+        TD3 (``NormalActionNoise``): local exploration around the greedy action; the buffer keeps its bin
     :param replay_buffer_class: replay buffer class (``None``: chosen automatically)
     :param replay_buffer_kwargs: keyword arguments of the replay buffer
     :param optimize_memory_usage: memory efficient replay buffer
@@ -118,6 +121,7 @@ class QTransformer(OffPolicyAlgorithm):
         gamma: float = 0.99,
         train_freq: int | tuple[int, str] = 1,
         gradient_steps: int = 1,
+        action_noise: ActionNoise | None = None,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         optimize_memory_usage: bool = False,
@@ -167,7 +171,7 @@ class QTransformer(OffPolicyAlgorithm):
             gamma,
             train_freq,
             gradient_steps,
-            action_noise=None,  # exploration is epsilon-greedy
+            action_noise=action_noise,
             replay_buffer_class=replay_buffer_class,
             replay_buffer_kwargs=replay_buffer_kwargs,
             optimize_memory_usage=optimize_memory_usage,
