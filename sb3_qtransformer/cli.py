@@ -42,6 +42,9 @@ def add_train_parser(sub) -> None:
     p.add_argument("--noise-std", type=float, default=0.0, help="standard deviation of the reward noise (sigma)")
     p.add_argument("--robust", action="store_true", help="median of 100 noisy readings (eq. 14-15)")
     p.add_argument(
+        "--debias", action="store_true", help="subtract the running average reward (reward centering), after the noise"
+    )
+    p.add_argument(
         "--timesteps",
         type=int,
         default=None,
@@ -84,6 +87,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             noise_mean=args.noise_mean,
             noise_std=args.noise_std,
             robust=args.robust,
+            debias=args.debias,
             timesteps=args.timesteps or timesteps,
             seed=args.seed,
             eval_freq=args.eval_freq or eval_freq,

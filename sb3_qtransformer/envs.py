@@ -13,6 +13,7 @@ import metaworld
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
+from sb3_qtransformer.debias import CenteredReward
 from sb3_qtransformer.wrappers import EpisodeSuccess, NoisyReward
 
 TASKS: tuple[str, ...] = tuple(sorted(metaworld.ALL_V3_ENVIRONMENTS))
@@ -82,6 +83,15 @@ def register_envs() -> None:
             )
 
 
+def wrap_rewards(env: gym.Env, noise: dict[str, Any] | None = None, debias: bool = False) -> gym.Env:
+    """The reward side of one agent: ``NoisyReward(**noise)`` (plain or median), then ``CenteredReward``."""
+    if noise is not None:
+        env = NoisyReward(env, **noise)
+    if debias:
+        env = CenteredReward(env)
+    return env
+
+
 def make_agents(
     task: str,
     n_agents: int = 1,
@@ -90,6 +100,7 @@ def make_agents(
     noise_std: float = 0.0,
     robust: bool = False,
     n_samples: int = 100,
+    debias: bool = False,
     vec_env_cls: type[VecEnv] | None = None,
     env_kwargs: dict[str, Any] | None = None,
 ) -> VecEnv:
@@ -105,16 +116,19 @@ def make_agents(
     :param noise_std: standard deviation of the reward noise (sigma)
     :param robust: use the median robust reward
     :param n_samples: noisy readings for the robust reward
+    :param debias: subtract the running average reward (``CenteredReward``), after the noise
     :param vec_env_cls: VecEnv class; default ``SubprocVecEnv`` for more than one agent
     :param env_kwargs: further MetaWorld options
     """
     if int(n_agents) != n_agents or n_agents < 1:
         raise ValueError(f"n_agents must be an integer >= 1, got {n_agents}")
     gym_id = env_id(task)
-    wrapper_class, wrapper_kwargs = None, None
+    noise = None
     if noise_std > 0 or noise_mean != 0 or robust:
-        wrapper_class = NoisyReward
-        wrapper_kwargs = {"mean": noise_mean, "std": noise_std, "n_samples": n_samples if robust else 1}
+        noise = {"mean": noise_mean, "std": noise_std, "n_samples": n_samples if robust else 1}
+    wrapper_class, wrapper_kwargs = None, None
+    if noise is not None or debias:
+        wrapper_class, wrapper_kwargs = wrap_rewards, {"noise": noise, "debias": debias}
     if vec_env_cls is None:
         vec_env_cls = SubprocVecEnv if n_agents > 1 else DummyVecEnv
     return make_vec_env(

@@ -7,6 +7,7 @@ Files written to the run folder:
 - ``eval.csv``: step (the protocol's x-axis), mean_reward, std_reward, success_rate, wall_time_s,
   timesteps (SB3's count); clean reward, no noise
 - ``model.zip``: the latest checkpoint (saved after every evaluation and at the end)
+- ``centering.json``: with ``debias``, each agent's running reward mean, saved with the checkpoint
 - ``summary.json``: final success rate and reward, steps, wall time, steps/s
 """
 
@@ -47,6 +48,7 @@ class RunConfig:
     noise_std: float = 0.0
     robust: bool = False
     n_samples: int = 100
+    debias: bool = False
     timesteps: int = 300_000
     seed: int = 0
     eval_freq: int = 10_000
@@ -78,14 +80,18 @@ def package_versions() -> dict[str, str]:
 
 
 class SaveLatest(BaseCallback):
-    """Save the model to ``path`` (called after each evaluation)."""
+    """Save the model to ``path`` (called after each evaluation), and the agents' reward-centering state
+    to ``centering_path`` when given."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, centering_path: Path | None = None):
         super().__init__()
         self.path = path
+        self.centering_path = centering_path
 
     def _on_step(self) -> bool:
         self.model.save(self.path)
+        if self.centering_path is not None:
+            self.centering_path.write_text(json.dumps(self.training_env.env_method("state_dict")))
         return True
 
 
@@ -132,6 +138,7 @@ def train_run(
     summary_path, model_path, csv_path = out / "summary.json", out / "model.zip", out / "eval.csv"
     if resume and (out / "config.json").exists():
         saved = json.loads((out / "config.json").read_text())["config"]
+        saved = {**json.loads(json.dumps(dataclasses.asdict(RunConfig()), default=str)), **saved}  # newer fields
         wanted = json.loads(json.dumps(dataclasses.asdict(config), default=str))
         changed = sorted(key for key in wanted if saved.get(key) != wanted[key])
         if changed and changed != ["timesteps"]:
@@ -156,8 +163,10 @@ def train_run(
         noise_std=config.noise_std,
         robust=config.robust,
         n_samples=config.n_samples,
+        debias=config.debias,
         env_kwargs=protocol.env_kwargs(),
     )
+    centering_path = out / "centering.json" if config.debias else None
     # clean reward: what the task pays
     eval_env = make_agents(config.task, 1, seed=config.seed + 10_000, env_kwargs=protocol.env_kwargs())
     total_timesteps = protocol.sb3_timesteps(config.timesteps, config.agents)
@@ -165,6 +174,9 @@ def train_run(
         if resume and model_path.exists():
             model = QTransformer.load(model_path, env=env, device=config.device)
             _drop_rows_after(csv_path, model.num_timesteps)
+            if centering_path is not None and centering_path.exists():  # the agents' running reward means
+                for index, state in enumerate(json.loads(centering_path.read_text())):
+                    env.env_method("load_state_dict", state, indices=[index])
             if verbose:
                 print(f"resuming {out} from step {model.num_timesteps}")
         else:
@@ -178,7 +190,7 @@ def train_run(
             n_eval_episodes=config.eval_episodes,
             n_envs=config.agents,
             x_per_timestep=protocol.x_per_timestep(config.agents),
-            callback_after_eval=SaveLatest(model_path),
+            callback_after_eval=SaveLatest(model_path, centering_path),
         )
         callbacks: list[BaseCallback] = [evaluation]
         if config.lr_schedule is not None:
@@ -195,6 +207,8 @@ def train_run(
         if not evaluation.rows or evaluation.rows[-1]["timesteps"] != model.num_timesteps:
             evaluation.evaluate_now()  # the final evaluation, at the last step
         model.save(model_path)
+        if centering_path is not None:
+            centering_path.write_text(json.dumps(env.env_method("state_dict")))
     finally:
         env.close()
         eval_env.close()
