@@ -45,6 +45,11 @@ def summarize(out_dir: Path, task: str, figure: Path | None) -> pd.DataFrame:
     table = results.pivot_table(index="step", columns="algo", values=["success_rate", "mean_reward"], aggfunc="mean")
     print(f"\nmean deterministic evaluation on {task} over seeds {seeds}:")
     print(table.to_string(float_format=lambda x: f"{x:.2f}"))
+    spread = results.groupby(["algo", "step"])["success_rate"].agg(["mean", "std", "count"]).reset_index()
+    for algo, group in spread.groupby("algo"):
+        last = group.iloc[-1]
+        step, n = int(last["step"]), int(last["count"])
+        print(f"{algo}: success at step {step}: {last['mean']:.2f} +- {last['std']:.2f} (s.d. over {n} seeds)")
     if figure is not None:
         import matplotlib
 

@@ -195,20 +195,18 @@ class QTransformerNetwork(BasePolicy):
         return (self.state_encoder(features) + self.position_embedding[0]).unsqueeze(1)
 
     def action_tokens(self, bins: th.Tensor, first_dim: int = 0) -> th.Tensor:
-        """(B, T, D): tokens of action dimensions ``first_dim..first_dim+T-1`` (0-based) for positions after them."""
-        n_tokens = bins.shape[1]
-        dims = th.arange(first_dim, first_dim + n_tokens, device=bins.device)
-        return self.action_token_table()[dims, bins]  # (B, T, D)
-
-    def action_token_table(self) -> th.Tensor:
-        """(N-1, K, D): the token of every bin of every previous dimension, position embedding included.
+        """(B, T, D): tokens of action dimensions ``first_dim..first_dim+T-1`` (0-based) for positions after them.
 
         With ``bin_basis`` a bin's embedding interpolates those of the basis functions, as its Q-value does.
         """
-        table = self.action_embedding.weight.unflatten(0, (max(self.n_dims - 1, 1), -1))  # (N-1, K or M, D)
-        if self.bin_basis is not None:
-            table = self.basis.T @ table  # (K, M) @ (N-1, M, D) -> (N-1, K, D)
-        return table + self.position_embedding[1:, None]
+        n_tokens = bins.shape[1]
+        dims = th.arange(first_dim, first_dim + n_tokens, device=bins.device)
+        table = self.action_embedding.weight.unflatten(0, (max(self.n_dims - 1, 1), -1))[dims]  # (T, K or M, D)
+        positions = self.position_embedding[first_dim + 1 : first_dim + 1 + n_tokens]  # (T, D)
+        if self.bin_basis is None:
+            return table[th.arange(n_tokens, device=bins.device), bins] + positions
+        weights = self.basis.T[bins]  # (B, T, M): each bin's weights over the basis functions
+        return th.einsum("btm,tmd->btd", weights, table) + positions
 
     def bf16(self) -> bool:
         """Whether the transformer body runs under bf16 autocast (the Q-head never does)."""
@@ -218,11 +216,14 @@ class QTransformerNetwork(BasePolicy):
         """(B, T, D) -> Q-values (B, T, H, K), in fp32."""
         hidden = self.ln_final(hidden.float())
         weight, bias = self.advantage_head.weight, self.advantage_head.bias
-        if self.bin_basis is not None:
-            # fold the basis into the head: (H*M, D) -> (H*K, D), one linear layer either way
-            weight = (self.basis.T @ weight.unflatten(0, (self.n_q_heads, -1))).flatten(0, 1)  # (K,M)@(H,M,D)
-            bias = (bias.unflatten(0, (self.n_q_heads, -1)) @ self.basis).flatten()  # (H,M)@(M,K)
-        advantages = F.linear(hidden, weight, bias).unflatten(-1, (self.n_q_heads, self.n_bins))  # (B, T, H, K)
+        if self.bin_basis is not None and hidden.shape[:-1].numel() < self.n_bins:  # few tokens (acting)
+            coefficients = F.linear(hidden, weight, bias).unflatten(-1, (self.n_q_heads, -1))  # (B, T, H, M)
+            advantages = coefficients @ self.basis  # (B, T, H, K)
+        else:
+            if self.bin_basis is not None:  # many tokens (training): fold the basis into the head weights
+                weight = (self.basis.T @ weight.unflatten(0, (self.n_q_heads, -1))).flatten(0, 1)  # (K,M)@(H,M,D)
+                bias = (bias.unflatten(0, (self.n_q_heads, -1)) @ self.basis).flatten()  # (H,M)@(M,K)
+            advantages = F.linear(hidden, weight, bias).unflatten(-1, (self.n_q_heads, self.n_bins))  # (B, T, H, K)
         if self.value_head is None:
             return advantages
         values = self.value_head(hidden).unsqueeze(-1)  # (B, T, H, 1)
@@ -268,8 +269,6 @@ class QTransformerNetwork(BasePolicy):
         device = self.position_embedding.device
         with autocast(bf16, device):
             tokens = self.state_token(obs)  # (B, 1, D)
-        # every possible action token at once, so each step is a single lookup: (N-1, K, D)
-        token_table = self.action_token_table()
         kv_caches: KVCache | None = None
         chosen = []
         for dim in range(self.n_dims):
@@ -279,7 +278,7 @@ class QTransformerNetwork(BasePolicy):
             best = q_values.argmax(dim=1)  # (B,)
             chosen.append(best)
             if dim < self.n_dims - 1:
-                tokens = token_table[dim][best].unsqueeze(1)  # == self.action_tokens(best[:, None], dim)
+                tokens = self.action_tokens(best[:, None], dim)  # (B, 1, D)
         return th.stack(chosen, dim=1)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:

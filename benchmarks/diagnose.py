@@ -1,0 +1,76 @@
+"""Learning diagnostics of one QTransformer run: Q-value scale against the rewards, TD error, and the
+greedy action's spread over bins, next to a short deterministic evaluation.
+
+Every ``--every`` env steps it prints: eval reward and success (``--episodes`` episodes), ``train/q_mean``
+and ``train/td_loss``, the mean reward the agent collected so far and over the last ``--every`` steps,
+and how many distinct greedy bins each action dimension takes over the last 500 visited states
+(1 everywhere = the greedy policy ignores the state).
+
+    python benchmarks/diagnose.py --task reach-v3 --steps 20000 --seed 0 --name default
+    python benchmarks/diagnose.py --task reach-v3 --steps 20000 --kwargs '{"same_step_target": "target"}'
+    python benchmarks/diagnose.py --kwargs '{"policy_kwargs": {"bin_basis": null}}' --name per-bin
+"""
+
+import argparse
+import json
+import time
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.evaluation import evaluate_policy
+
+from sb3_qtransformer import QTransformer
+from sb3_qtransformer.envs import make_agents
+
+
+class Diagnostics(BaseCallback):
+    def __init__(self, eval_env, every: int, episodes: int, name: str):
+        super().__init__()
+        self.eval_env, self.every, self.episodes, self.name = eval_env, every, episodes, name
+        self.start = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % self.every:
+            return True
+        successes: list[float] = []
+
+        def record(locals_: dict, _globals: dict) -> None:
+            if locals_["dones"][0]:
+                successes.append(float(locals_["infos"][0].get("is_success", 0.0)))
+
+        reward, _ = evaluate_policy(self.model, self.eval_env, self.episodes, callback=record)
+        logged = self.model.logger.name_to_value
+        buffer = self.model.replay_buffer
+        seen = buffer.rewards[: self.num_timesteps, 0]
+        recent = th.as_tensor(buffer.observations[max(0, self.num_timesteps - 500) : self.num_timesteps, 0]).float()
+        bins = self.model.q_net.greedy_bins(recent)
+        spread = [len(np.unique(bins[:, dim].numpy())) for dim in range(bins.shape[1])]
+        print(
+            f"{self.name} t={self.num_timesteps} eval_reward={reward:.0f} success={np.mean(successes):.2f} "
+            f"q_mean={logged.get('train/q_mean', 0.0):.1f} td_loss={logged.get('train/td_loss', 0.0):.2f} "
+            f"reward_so_far={seen.mean():.2f} recent_reward={seen[-self.every :].mean():.2f} "
+            f"greedy_bins_per_dim={spread} {time.perf_counter() - self.start:.0f}s",
+            flush=True,
+        )
+        return True
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--task", default="reach-v3")
+    parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--every", type=int, default=2_500)
+    parser.add_argument("--episodes", type=int, default=5)
+    parser.add_argument("--kwargs", default="{}", help="QTransformer kwargs as JSON")
+    parser.add_argument("--name", default="run")
+    args = parser.parse_args()
+    th.set_num_threads(1)
+    env, eval_env = make_agents(args.task, 1, seed=args.seed), make_agents(args.task, 1, seed=10_000 + args.seed)
+    model = QTransformer("MlpPolicy", env, seed=args.seed, **json.loads(args.kwargs))
+    model.learn(args.steps, callback=Diagnostics(eval_env, args.every, args.episodes, args.name))
+
+
+if __name__ == "__main__":
+    main()
