@@ -1,0 +1,114 @@
+"""Options added for learning and speed: smooth bin basis, within-step targets, reward scale,
+Monte-Carlo return bound, bf16 precision; each checked by hand or against its plain counterpart."""
+
+import numpy as np
+import pytest
+import torch as th
+
+from sb3_qtransformer import QTransformer
+from sb3_qtransformer.qtransformer.buffers import MCReturnNStepReplayBuffer, MCReturnReplayBuffer
+from sb3_qtransformer.qtransformer.policies import rbf_basis
+from sb3_qtransformer.qtransformer.precision import uses_bf16
+from tests.conftest import SMALL, SMALL_POLICY, ContextualProduct
+
+
+def test_rbf_basis_rows_are_smooth_weights():
+    basis = rbf_basis(256, 32)
+    assert basis.shape == (256, 32) and th.allclose(basis.sum(dim=1), th.ones(256))
+    # neighbouring bins weigh the basis functions almost alike; distant ones do not
+    assert (basis[100] - basis[101]).abs().sum() < 0.1 < (basis[100] - basis[140]).abs().sum()
+
+
+def test_basis_head_and_tokens_equal_their_explicit_form():
+    model = QTransformer("MlpPolicy", ContextualProduct(), policy_kwargs={"n_bins": 64, "bin_basis": 8, "d_model": 16})
+    net = model.q_net
+    hidden = th.randn(300, 2, 16)  # many tokens: the folded head
+    explicit = net.advantage_head(net.ln_final(hidden)).unflatten(-1, (2, -1)) @ net.basis
+    assert th.allclose(net.q_head(hidden), explicit, atol=1e-5)
+    assert th.allclose(net.q_head(hidden[:3]), explicit[:3], atol=1e-5)  # few tokens: coefficients first
+    bins = th.tensor([[5], [63]])
+    table = net.action_embedding.weight  # (M, D) for the one previous dimension
+    expected = net.basis.T[bins[:, 0]] @ table + net.position_embedding[1]
+    assert th.allclose(net.action_tokens(bins)[:, 0], expected, atol=1e-6)
+
+
+def test_bin_basis_defaults_and_errors():
+    assert QTransformer("MlpPolicy", ContextualProduct()).q_net.bin_basis == 32
+    assert QTransformer("MlpPolicy", ContextualProduct(), **SMALL).q_net.bin_basis is None  # 16 bins <= 32
+    with pytest.raises(ValueError, match="bin_basis"):
+        QTransformer("MlpPolicy", ContextualProduct(), policy_kwargs={"bin_basis": 1})
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"same_step_target": "ema"}, "online"),
+        ({"reward_scale": 0.0}, "reward_scale"),
+        ({"policy_kwargs": {"precision": "fp16"}}, "bf16"),
+    ],
+)
+def test_bad_options_name_the_choices(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        QTransformer("MlpPolicy", ContextualProduct(), **{**SMALL, **kwargs})
+
+
+def test_online_same_step_targets_use_the_given_q_values():
+    model = QTransformer("MlpPolicy", ContextualProduct(), **SMALL)
+    same_step = th.zeros(1, 2, 2, 16)
+    same_step[0, 1, :, 3] = 7.0  # dim 2's best bin is worth 7 under both heads
+    targets = model.compute_targets(
+        th.zeros(1, 1), th.zeros(1, 2, dtype=th.long), th.zeros(1, 1), th.ones(1, 1), th.ones(1, 1), 0.9, same_step
+    )
+    assert targets[0, 0].item() == pytest.approx(7.0) and targets[0, 1].item() == pytest.approx(1.0)
+
+
+def test_reward_scale_scales_the_targets():
+    def td_target(scale):
+        model = QTransformer("MlpPolicy", ContextualProduct(), reward_scale=scale, seed=0, **SMALL)
+        model.learn(60)
+        data = model.replay_buffer.sample(4)
+        bins = th.zeros(4, 2, dtype=th.long)
+        return model.compute_targets(
+            data.observations, bins, data.next_observations, data.rewards * model.reward_scale, data.dones, 0.9
+        )[:, 1]
+
+    np.random.seed(0)
+    one = td_target(1.0)
+    np.random.seed(0)
+    half = td_target(0.5)
+    # one-step episodes (done): the last dimension's target is the scaled reward alone
+    assert th.allclose(half, 0.5 * one)
+
+
+@pytest.mark.parametrize(("n_steps", "cls"), [(1, MCReturnReplayBuffer), (3, MCReturnNStepReplayBuffer)])
+def test_mc_returns_match_a_hand_computation(n_steps, cls):
+    model = QTransformer(
+        "MlpPolicy", "Pendulum-v1", mc_return_bound=True, n_steps=n_steps, gamma=0.9, learning_starts=50,
+        batch_size=8, policy_kwargs=SMALL_POLICY,
+    )  # fmt: skip
+    model.learn(450)  # Pendulum: 200-step episodes, so two ended and one is under way
+    buffer = model.replay_buffer
+    assert isinstance(buffer, cls) and buffer.gamma == 0.9
+    rewards, expected, running = buffer.rewards[:400, 0], np.zeros(400), 0.0
+    for step in reversed(range(400)):
+        running = rewards[step] + 0.9 * (0.0 if step in (199, 399) else running)
+        expected[step] = running
+    assert np.allclose(buffer.mc_returns[:400, 0], expected, atol=1e-3)
+    assert np.isneginf(buffer.mc_returns[400:450, 0]).all()  # unfinished episode: no bound yet
+    sample = buffer.sample(16)
+    assert sample.mc_returns.shape == (16, 1)
+
+
+def test_bf16_precision_trains_with_fp32_q_values():
+    assert not uses_bf16("fp32", th.device("cpu"), 128) and uses_bf16("bf16", th.device("cpu"), 16)
+    assert not uses_bf16("auto", th.device("cpu"), 64)  # narrow networks: fp32 (faster here)
+    model = QTransformer(
+        "MlpPolicy", ContextualProduct(), seed=0, **{**SMALL, "policy_kwargs": {**SMALL_POLICY, "precision": "bf16"}}
+    )
+    model.learn(150)
+    q = model.q_net(th.zeros(4, 1), th.zeros(4, 2, dtype=th.long))
+    assert q.dtype == th.float32 and th.isfinite(q).all()
+    assert all(p.dtype == th.float32 for p in model.q_net.parameters())
+    # the fp32 and bf16 bodies agree to bf16's precision
+    model.q_net.precision = "fp32"
+    assert th.allclose(model.q_net(th.zeros(4, 1), th.zeros(4, 2, dtype=th.long)), q, rtol=0.05, atol=0.05)
