@@ -109,9 +109,14 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--steps", type=int, default=1500, help="timed env steps per round")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--updates-only", action="store_true", help="only the update-time tables")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     print(f"machine: {platform.processor() or platform.machine()}, torch {th.__version__}, threads {args.threads}")
+    if args.updates_only:
+        print(f"fp32 matmul peak {matmul_peak():.1f} GFLOP/s, bf16 {matmul_peak(dtype=th.bfloat16):.1f} GFLOP/s")
+        update_table()
+        return
 
     models = {"qtransformer": make(QTransformer), "sac": make(SAC)}
     for model in models.values():
