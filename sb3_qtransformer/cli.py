@@ -12,7 +12,8 @@ import yaml
 from sb3_qtransformer.protocols import PROTOCOLS
 from sb3_qtransformer.schedules import SCHEDULES
 
-DEFAULT_BUDGETS = {"default": (20_000, 5_000), "paper": (200_000, 10_000)}  # (timesteps, eval_freq)
+# (timesteps, eval_freq): SB3 timesteps for "default", raw env steps of one agent for the paper's protocols
+DEFAULT_BUDGETS = {"default": (20_000, 5_000), "paper": (200_000, 10_000), "paper-small": (200_000, 10_000)}
 
 
 def parse_hyperparams(pairs: list[str]) -> dict:
@@ -35,7 +36,8 @@ def add_train_parser(sub) -> None:
         choices=PROTOCOLS,
         default="default",
         help="default: MetaWorld's 500-step episodes and QTransformer's defaults; paper: the paper's own setup "
-        "(200-step episodes, action repeat 2, last-step success, batch 512 x agents, budgets per agent)",
+        "(200-step episodes, action repeat 2, last-step success, batch 512 x agents, budgets per agent, its "
+        "network); paper-small: the same with the small default network and batch 256 x agents",
     )
     p.add_argument("--lr-schedule", choices=SCHEDULES, default=None, help="LR schedule of section 4.2")
     p.add_argument("--noise-mean", type=float, default=0.0, help="mean of the reward noise (mu)")

@@ -7,12 +7,15 @@
   scaled by 0.5), success = the last step's, budgets and the x-axis in raw env steps of one agent,
   one gradient step per decision of each agent on a batch of 512 per agent, the base LR divided by
   the number of agents, and its network and training settings.
+- ``paper-small``: the ``paper`` protocol with QTransformer's small default network (width 64, one
+  layer, two heads, no dropout) and a batch of 256 per agent: the variant that fits a CPU.
 
 Where the seed code reuses one batch for a whole round of 100 updates and syncs agents only after
 whole episodes, the ``paper`` protocol draws a fresh batch for every gradient step and lets every
 agent act with the newest weights (SB3's loop): both are improvements, not replications.
 """
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -87,42 +90,58 @@ class Protocol:
         return kwargs
 
 
-PROTOCOLS: dict[str, Protocol] = {
-    "default": Protocol("default"),
-    "paper": Protocol(
-        "paper",
-        max_episode_steps=200,
-        action_repeat=2,
-        success="last",
-        reward_scale=0.5,
-        per_agent_budget=True,
-        batch_size_per_agent=512,
-        learning_starts_per_agent=2000,
-        lr_divided_by_agents=True,
-        hyperparams={
-            "learning_rate": 3e-4,
-            "gamma": 0.98,
-            "n_steps": 3,
-            "train_freq": 1,
-            "gradient_steps": 1,  # one per vectorized step = one per decision of each agent
-            "tau": 0.005,
-            "target_update_interval": 10,
-            "td_loss": "huber",
-            "eta": 0.0,
-            "max_grad_norm": 20.0,
-            "exploration_fraction": 0.5,
-            "exploration_final_eps": 0.01,
-            "policy_kwargs": {
-                "n_bins": 256,
-                "d_model": 128,
-                "n_layers": 2,
-                "n_heads": 8,
-                "dropout": 0.1,
-                "optimizer_kwargs": {"eps": 1e-5, "weight_decay": 1e-6},
-            },
+PAPER = Protocol(
+    "paper",
+    max_episode_steps=200,
+    action_repeat=2,
+    success="last",
+    reward_scale=0.5,
+    per_agent_budget=True,
+    batch_size_per_agent=512,
+    learning_starts_per_agent=2000,
+    lr_divided_by_agents=True,
+    hyperparams={
+        "learning_rate": 3e-4,
+        "gamma": 0.98,
+        "n_steps": 3,
+        "train_freq": 1,
+        "gradient_steps": 1,  # one per vectorized step = one per decision of each agent
+        "tau": 0.005,
+        "target_update_interval": 10,
+        "td_loss": "huber",
+        "eta": 0.0,
+        "max_grad_norm": 20.0,
+        "exploration_fraction": 0.5,
+        "exploration_final_eps": 0.01,
+        "policy_kwargs": {
+            "n_bins": 256,
+            "d_model": 128,
+            "n_layers": 2,
+            "n_heads": 8,
+            "dropout": 0.1,
+            "optimizer_kwargs": {"eps": 1e-5, "weight_decay": 1e-6},
         },
-    ),
-}
+    },
+)
+
+# The paper's protocol with QTransformer's small default network and batch 256 per agent: what fits a CPU.
+PAPER_SMALL = dataclasses.replace(
+    PAPER,
+    name="paper-small",
+    batch_size_per_agent=256,
+    hyperparams={
+        **PAPER.hyperparams,
+        "policy_kwargs": {
+            **PAPER.hyperparams["policy_kwargs"],
+            "d_model": 64,
+            "n_layers": 1,
+            "n_heads": 2,
+            "dropout": 0.0,
+        },
+    },
+)
+
+PROTOCOLS: dict[str, Protocol] = {"default": Protocol("default"), "paper": PAPER, "paper-small": PAPER_SMALL}
 
 
 def get_protocol(name: str) -> Protocol:

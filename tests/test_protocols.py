@@ -97,7 +97,14 @@ def test_unknown_protocol_lists_the_known_ones():
         get_protocol("papers")
     with pytest.raises(ValueError, match="default"):
         RunConfig(protocol="seed-code")
-    assert set(PROTOCOLS) == {"default", "paper"}
+    assert set(PROTOCOLS) == {"default", "paper", "paper-small"}
+
+
+def test_paper_small_is_the_paper_protocol_with_the_small_network():
+    small = {"batch_size": 256, "policy_kwargs": {"d_model": 64, "n_layers": 1, "n_heads": 2, "dropout": 0.0}}
+    for n_agents in (1, 4):
+        assert get_protocol("paper-small").algo_kwargs(n_agents) == PAPER.algo_kwargs(n_agents, small)
+    assert get_protocol("paper-small").env_kwargs() == PAPER.env_kwargs()
 
 
 def test_paper_protocol_builds_the_paper_network():
