@@ -6,6 +6,8 @@
 #
 #   python -m sb3_qtransformer.train --algo qtransformer --env MetaWorld/door-unlock-v3 \
 #       --gym-packages sb3_qtransformer.envs -conf hyperparams/qtransformer_paper.yml
+#
+# The CPU-sized variant (the small default network, batch 256 per agent): add -params protocol:"'paper-small'"
 
 default: &paper
   protocol: paper

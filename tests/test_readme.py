@@ -23,3 +23,4 @@ def test_readme_main_job_parses_with_defaults():
     assert "pip install" in main_job and "sb3-qtransformer train --task door-unlock-v3" in main_job
     args = build_parser().parse_args(main_job.split("sb3-qtransformer ", 1)[1].split())
     assert args.task == "door-unlock-v3" and args.agents == 1 and not args.no_progress
+    assert args.protocol == "paper-small"  # the setting measured in docs/results.md
