@@ -33,3 +33,25 @@ class ContextualProduct(gym.Env):
     def step(self, action):
         reward = self.context * float(action[0]) * float(action[1])
         return np.array([self.context], np.float32), reward, True, False, {}
+
+
+class ConstantReward(gym.Env):
+    """Reward ``reward + action_gain * a``; ``info["success"]`` only at step ``success_at``; truncated at ``length``."""
+
+    observation_space = gym.spaces.Box(-1, 1, (1,), np.float32)
+    action_space = gym.spaces.Box(-1, 1, (1,), np.float32)
+
+    def __init__(self, reward=0.5, success_at=None, length=10, action_gain=0.0):
+        self.reward, self.success_at, self.length, self.action_gain = reward, success_at, length, action_gain
+        self.t = 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        info = {"success": float(self.t == self.success_at)}
+        reward = self.reward + self.action_gain * float(np.asarray(action).reshape(-1)[0])
+        return np.zeros(1, np.float32), reward, False, self.t >= self.length, info

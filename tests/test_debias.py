@@ -10,25 +10,12 @@ from sb3_qtransformer.cli import main
 from sb3_qtransformer.debias import CenteredReward
 from sb3_qtransformer.envs import make_agents
 from sb3_qtransformer.wrappers import NoisyReward
+from tests.conftest import ConstantReward
 
 
-class ConstantReward(gym.Env):
-    """Reward ``base`` at every step, episodes of 50 steps."""
-
-    observation_space = gym.spaces.Box(-1, 1, (1,))
-    action_space = gym.spaces.Box(-1, 1, (1,))
-
-    def __init__(self, base: float = 0.5):
-        self.base, self.t = base, 0
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.t = 0
-        return np.zeros(1, np.float32), {}
-
-    def step(self, action):
-        self.t += 1
-        return np.zeros(1, np.float32), self.base + 0.1 * float(action[0]), False, self.t == 50, {}
+def drifting(base: float = 0.5) -> ConstantReward:
+    """Reward ``base + 0.1 a`` for 50-step episodes."""
+    return ConstantReward(reward=base, length=50, action_gain=0.1)
 
 
 def rollout(env: gym.Env, actions: np.ndarray) -> np.ndarray:
@@ -44,8 +31,8 @@ def rollout(env: gym.Env, actions: np.ndarray) -> np.ndarray:
 
 def test_constant_bias_is_removed_after_warm_up():
     actions = np.random.default_rng(0).uniform(-1, 1, 4000)
-    clean = rollout(CenteredReward(ConstantReward(0.5), rate=1e-3), actions)
-    median_of_100 = NoisyReward(ConstantReward(0.5), mean=20.0, std=1.0, n_samples=100)
+    clean = rollout(CenteredReward(drifting(0.5), rate=1e-3), actions)
+    median_of_100 = NoisyReward(drifting(0.5), mean=20.0, std=1.0, n_samples=100)
     biased = rollout(CenteredReward(median_of_100, rate=1e-3), actions)
     # after the warm-up the learner sees the same rewards with or without the bias of 20 (up to the median's noise)
     late = slice(2000, None)
@@ -57,8 +44,8 @@ def test_constant_bias_is_removed_after_warm_up():
 
 def test_without_bias_only_the_average_moves():
     actions = np.random.default_rng(1).uniform(-1, 1, 3000)
-    raw = rollout(ConstantReward(0.5), actions)
-    centered = rollout(CenteredReward(ConstantReward(0.5), rate=1e-3), actions)
+    raw = rollout(drifting(0.5), actions)
+    centered = rollout(CenteredReward(drifting(0.5), rate=1e-3), actions)
     late = slice(1500, None)
     # a (slowly moving) constant is subtracted: differences between steps are unchanged
     shift = raw[late] - centered[late]
@@ -67,23 +54,23 @@ def test_without_bias_only_the_average_moves():
 
 def test_uncentered_reward_kept_and_seeded_noise_reproducible():
     def run() -> list[float]:
-        env = CenteredReward(NoisyReward(ConstantReward(), mean=10.0, std=1.0))
+        env = CenteredReward(NoisyReward(drifting(), mean=10.0, std=1.0))
         env.reset(seed=3)
         return [env.step(np.zeros(1))[1] for _ in range(20)]
 
     assert run() == run()
-    env = CenteredReward(ConstantReward())
+    env = CenteredReward(drifting())
     env.reset(seed=0)
     *_, info = env.step(np.zeros(1))
     assert info["uncentered_reward"] == pytest.approx(0.5)
 
 
 def test_state_round_trip():
-    env = CenteredReward(ConstantReward(2.0))
+    env = CenteredReward(drifting(2.0))
     rollout(env, np.zeros(100))
     state = env.state_dict()
     assert state["count"] == 100 and state["mean"] == pytest.approx(2.0)
-    other = CenteredReward(ConstantReward(2.0))
+    other = CenteredReward(drifting(2.0))
     other.load_state_dict(json.loads(json.dumps(state)))
     assert other.state_dict() == state
     assert other.center(2.0) == pytest.approx(0.0)
@@ -92,7 +79,7 @@ def test_state_round_trip():
 @pytest.mark.parametrize("rate", [0.0, -1.0, 2.0, float("nan")])
 def test_bad_rate(rate):
     with pytest.raises(ValueError, match="rate"):
-        CenteredReward(ConstantReward(), rate=rate)
+        CenteredReward(drifting(), rate=rate)
 
 
 def test_make_agents_and_cli_debias(tmp_path):

@@ -10,7 +10,7 @@ from sb3_qtransformer.envs import make_agents
 from sb3_qtransformer.protocols import PROTOCOLS, get_protocol
 from sb3_qtransformer.run import RunConfig, train_run
 from sb3_qtransformer.wrappers import EpisodeSuccess
-from tests.conftest import SMALL_POLICY
+from tests.conftest import SMALL_POLICY, ConstantReward
 
 PAPER = get_protocol("paper")
 
@@ -43,22 +43,9 @@ def test_action_repeat_sums_the_raw_rewards():
     assert reward == pytest.approx(sum(raw))
 
 
-class SucceedsThenFails(gym.Env):
-    observation_space = gym.spaces.Box(-1, 1, (1,))
-    action_space = gym.spaces.Box(-1, 1, (1,))
-
-    def reset(self, *, seed=None, options=None):
-        self.t = 0
-        return np.zeros(1, np.float32), {}
-
-    def step(self, action):
-        self.t += 1
-        return np.zeros(1, np.float32), 0.0, False, self.t == 3, {"success": float(self.t == 1)}
-
-
 @pytest.mark.parametrize(("rule", "expected"), [("any", True), ("last", False)])
 def test_success_rule(rule, expected):
-    env = EpisodeSuccess(SucceedsThenFails(), success=rule)
+    env = EpisodeSuccess(ConstantReward(success_at=1, length=3), success=rule)
     env.reset()
     infos = [env.step(np.zeros(1))[-1] for _ in range(3)]
     assert "is_success" not in infos[0] and infos[-1]["is_success"] is expected
@@ -66,7 +53,7 @@ def test_success_rule(rule, expected):
 
 def test_bad_success_rule_and_repeat():
     with pytest.raises(ValueError, match="any"):
-        EpisodeSuccess(SucceedsThenFails(), success="first")
+        EpisodeSuccess(ConstantReward(success_at=1, length=3), success="first")
     with pytest.raises(ValueError, match="action_repeat"):
         gym.make("MetaWorld/reach-v3", action_repeat=0)
 

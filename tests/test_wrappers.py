@@ -1,26 +1,8 @@
-import gymnasium as gym
 import numpy as np
 import pytest
 
 from sb3_qtransformer.wrappers import EpisodeSuccess, NoisyReward, robust_reward
-
-
-class ConstantReward(gym.Env):
-    observation_space = gym.spaces.Box(-1, 1, (1,), np.float32)
-    action_space = gym.spaces.Box(-1, 1, (1,), np.float32)
-
-    def __init__(self, reward=0.5, success_at=None, length=10):
-        self.reward, self.success_at, self.length = reward, success_at, length
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.t = 0
-        return np.zeros(1, np.float32), {}
-
-    def step(self, action):
-        self.t += 1
-        info = {"success": float(self.t == self.success_at)}
-        return np.zeros(1, np.float32), self.reward, False, self.t >= self.length, info
+from tests.conftest import ConstantReward
 
 
 def rewards_of(env, n, seed=0):
