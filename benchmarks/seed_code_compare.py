@@ -25,6 +25,14 @@ def at_or_before(frame: pd.DataFrame, step_column: str, x: int) -> float:
     return float(rows.iloc[-1]["success"]) if len(rows) and rows[step_column].max() >= x * 0.95 else float("nan")
 
 
+def window_mean(frame: pd.DataFrame, step_column: str, x: int, width: int = 50_000) -> float:
+    """Mean success of the evaluations in (x - width, x] (NaN if the run did not reach x)."""
+    if frame[step_column].max() < x * 0.95:
+        return float("nan")
+    rows = frame[(frame[step_column] > x - width) & (frame[step_column] <= x)]
+    return float(rows["success"].mean())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", type=Path, nargs="+", help="run folders of one configuration (one per seed)")
@@ -41,12 +49,16 @@ def main() -> None:
     ours = [pd.read_csv(run / "eval.csv").rename(columns={"success_rate": "success"}) for run in args.runs]
 
     print(f"success at x = env steps of one agent, {args.agents} agent(s); ours: {len(ours)} seed(s)")
-    print("| x | seed code | ours (mean +- s.d.) |\n| --- | --- | --- |")
+    print("| x | seed code at x | ours at x (mean +- s.d., seeds) | seed code, mean over (x-50k, x] | ours, same |")
+    print("| --- | --- | --- | --- | --- |")
     for x in CHECKPOINTS:
         values = pd.Series([at_or_before(run, "step", x) for run in ours]).dropna()
+        windows = pd.Series([window_mean(run, "step", x) for run in ours]).dropna()
         reference_value = at_or_before(seed_code, "env_step_per_agent", x)
-        mine = f"{values.mean():.2f} +- {values.std(ddof=0):.2f} (n={len(values)})" if len(values) else "not reached"
-        print(f"| {x:,} | {reference_value:.2f} | {mine} |")
+        reference_window = window_mean(seed_code, "env_step_per_agent", x)
+        mine = f"{values.mean():.2f} +- {values.std(ddof=0):.2f} ({len(values)})" if len(values) else "not reached"
+        mine_window = f"{windows.mean():.2f} ({len(windows)})" if len(windows) else "not reached"
+        print(f"| {x:,} | {reference_value:.2f} | {mine} | {reference_window:.2f} | {mine_window} |")
 
     if args.figure is not None:
         import matplotlib
