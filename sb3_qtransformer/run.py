@@ -91,8 +91,13 @@ class SaveLatest(BaseCallback):
     def _on_step(self) -> bool:
         self.model.save(self.path)
         if self.centering_path is not None:
-            self.centering_path.write_text(json.dumps(self.training_env.env_method("state_dict")))
+            save_centering(self.training_env, self.centering_path)
         return True
+
+
+def save_centering(env, path: Path) -> None:
+    """Write each agent's ``CenteredReward`` state (running mean, count) to ``path``."""
+    path.write_text(json.dumps(env.env_method("state_dict")))
 
 
 class EvalProgressBar(ProgressBarCallback):
@@ -208,7 +213,7 @@ def train_run(
             evaluation.evaluate_now()  # the final evaluation, at the last step
         model.save(model_path)
         if centering_path is not None:
-            centering_path.write_text(json.dumps(env.env_method("state_dict")))
+            save_centering(env, centering_path)
     finally:
         env.close()
         eval_env.close()

@@ -175,7 +175,6 @@ class QTransformerNetwork(BasePolicy):
         state_net_arch = [256] if state_net_arch is None else state_net_arch
 
         self.state_encoder = nn.Sequential(*create_mlp(features_dim, d_model, state_net_arch, nn.ReLU))
-        # One embedding table per previous action dimension, stored as one table with offsets.
         # One embedding table per previous action dimension (of its K bins, or of its M basis functions)
         self.action_embedding = nn.Embedding(max(self.n_dims - 1, 1) * (self.bin_basis or n_bins), d_model)
         self.position_embedding = nn.Parameter(th.zeros(self.n_dims, d_model))
@@ -352,8 +351,6 @@ class QTransformerPolicy(BasePolicy):
             raise ValueError(f"n_bins must be an integer >= 2, got {n_bins!r}")
         if bin_basis is not None and (int(bin_basis) != bin_basis or bin_basis < 2):
             raise ValueError(f"bin_basis must be None or an integer >= 2, got {bin_basis!r}")
-        if bin_basis is not None and bin_basis >= n_bins:
-            bin_basis = None  # as many basis functions as bins: plain per-bin outputs
         if n_q_heads not in (1, 2):
             raise ValueError(f"n_q_heads must be 1 or 2 (twin Q-heads), got {n_q_heads!r}")
         super().__init__(
