@@ -29,7 +29,7 @@ def write_config(path, grid, **extra):
         "budgets": {"smoke": {"timesteps": 200, "seeds": 1, "eval_freq": 200, "eval_episodes": 1}},
         **extra,
     }
-    path.write_text(yaml.safe_dump(config))
+    path.write_text(yaml.safe_dump(config, sort_keys=False))
     return path
 
 
@@ -38,8 +38,8 @@ def write_config(path, grid, **extra):
     [
         ("lr_schedules_agents", 16, 96),
         ("noise_fixed_mean", 8, 48),
-        ("noise_fixed_sigma", 10, 60),
-        ("auc_tasks", 16, 96),
+        ("noise_fixed_sigma", 21, 126),
+        ("auc_tasks", 36, 216),
     ],
 )
 def test_paper_study_grids(name, cells, paper_cells):
@@ -62,8 +62,34 @@ def test_expansion_values_and_budget_merge():
     assert cells[0].key == "lr_schedule-linear__agents-1" and cells[0].run_id.endswith("/seed0")
     assert cells[0].config.hyperparams["batch_size"] == 32  # the smoke budget's hyperparams
     fig4 = load_study(CONFIGS / "noise_fixed_sigma.yml").expand("paper")
-    assert {c.config.noise_std for c in fig4} == {1.0} and {c.config.noise_mean for c in fig4} == {1, 10, 14, 18, 20}
-    assert {c.config.robust for c in fig4} == {False, True}
+    assert {c.config.noise_std for c in fig4} == {1.0}
+    assert {c.config.noise_mean for c in fig4} == {1, 10, 14, 18, 20, 50, 100}
+    arms = {dict(c.params)["reward"]: (c.config.robust, c.config.debias) for c in fig4}
+    assert arms == {"plain": (False, False), "median": (True, False), "median+debias": (True, True)}
+    assert fig4[-1].key == "reward-median+debias__noise_mean-100.0"
+    small = load_study(CONFIGS / "noise_fixed_sigma.yml").expand("small")
+    assert {c.config.protocol for c in small} == {"paper-small"} and {c.seed for c in small} == {0, 1, 2}
+
+
+def test_variant_axis(tmp_path):
+    variants = {"plain": {"robust": False}, "both": {"robust": True, "debias": True}}
+    cells = load_study(write_config(tmp_path / "v.yml", {"reward": variants, "agents": [1, 2]})).expand("smoke")
+    assert [c.key for c in cells] == [
+        "reward-plain__agents-1",
+        "reward-plain__agents-2",
+        "reward-both__agents-1",
+        "reward-both__agents-2",
+    ]
+    assert [(c.config.robust, c.config.debias, c.config.agents) for c in cells][2] == (True, True, 1)
+    with pytest.raises(ValueError, match="may not be named like a RunConfig field"):
+        load_study(write_config(tmp_path / "a.yml", {"robust": {"x": {"robust": True}}}))
+    with pytest.raises(ValueError, match="variant 'x' of 'arm' needs a mapping of RunConfig fields"):
+        load_study(write_config(tmp_path / "b.yml", {"arm": {"x": {"lr": 1}}}))
+    with pytest.raises(ValueError, match="may not hold '__'"):
+        load_study(write_config(tmp_path / "c.yml", {"arm": {"a__b": {"robust": True}}}))
+    budgets = {"smoke": {"timesteps": 200, "debias": True}}
+    with pytest.raises(ValueError, match=r"may not set grid axes \['debias'\]"):
+        load_study(write_config(tmp_path / "d.yml", {"reward": variants}, budgets=budgets))
 
 
 def test_bad_study_configs(tmp_path):
@@ -84,8 +110,9 @@ def test_auc_of_hand_made_curves():
 
 
 def hand_made_results(out: Path) -> None:
-    """Two grid points x two seeds, with known curves."""
-    study = {"name": "hand", "grid": {"robust": [False, True]}, "budgets": {}, "figure": {"panels": "robust"}}
+    """Two grid points x two seeds, with known curves; a variant axis of one variant beside them."""
+    grid = {"robust": [False, True], "arm": {"one": {"debias": False}}}
+    study = {"name": "hand", "grid": grid, "budgets": {}, "figure": {"panels": "robust", "lines": "robust"}}
     (out / "study.yml").parent.mkdir(parents=True, exist_ok=True)
     (out / "study.yml").write_text(yaml.safe_dump({"config": "x.yml", "budget": "smoke", "study": study}))
     curves = {
@@ -95,7 +122,7 @@ def hand_made_results(out: Path) -> None:
         (True, 1): [1, 1, 1],
     }
     for (robust, seed), success in curves.items():
-        run = out / "runs" / f"robust-{robust}" / f"seed{seed}"
+        run = out / "runs" / f"robust-{robust}__arm-one" / f"seed{seed}"
         run.mkdir(parents=True)
         pd.DataFrame({"step": [0, 50, 100], "mean_reward": [1.0, 2.0, 3.0], "success_rate": success}).to_csv(
             run / "eval.csv", index=False
@@ -112,7 +139,7 @@ def test_report_on_hand_made_results(tmp_path):
     assert table.loc[True, "auc_mean"] == pytest.approx(0.875) and table.loc[True, "seeds"] == 2
     assert "0.875 ± 0.125" in written["auc_md"].read_text()
     assert written["curves"].stat().st_size > 10_000
-    assert len(load_results(tmp_path)) == 12
+    assert len(load_results(tmp_path)) == 12 and set(load_results(tmp_path)["arm"]) == {"one"}
 
 
 def test_auc_figure_kind(tmp_path):

@@ -11,6 +11,10 @@ A study config::
       paper: {timesteps: 300000, seeds: 6, eval_freq: 10000, eval_episodes: 10}
     figure: {kind: curves, panels: lr_schedule, lines: agents}
 
+A grid axis may also be a mapping of named variants, each setting several RunConfig fields, e.g.
+``reward: {plain: {robust: false}, median: {robust: true}, median+debias: {robust: true, debias: true}}``;
+the cell then carries the variant's name (``reward-median+debias``).
+
 ``hyperparams`` are QTransformer keyword arguments, the keys of ``hyperparams/qtransformer.yml``;
 a budget's ``hyperparams`` are merged over the base ones.
 """
@@ -60,6 +64,9 @@ class StudyConfig:
 
     def __post_init__(self) -> None:
         for name, values in self.grid.items():
+            if isinstance(values, dict):
+                self._check_variants(name, values)
+                continue
             if name not in RUN_FIELDS or name in ("seed", "hyperparams"):
                 raise ValueError(f"{self.name}: unknown grid axis {name!r}; choose among {sorted(RUN_FIELDS)}")
             if not isinstance(values, list) or not values:
@@ -68,15 +75,44 @@ class StudyConfig:
         if unknown:
             raise ValueError(f"{self.name}: unknown base keys {sorted(unknown)}; choose among {sorted(RUN_FIELDS)}")
         for budget, values in self.budgets.items():
-            if set(values) & set(self.grid):
+            if set(values) & self.grid_fields:
                 raise ValueError(
-                    f"{self.name}: budget {budget!r} may not set grid axes {sorted(set(values) & set(self.grid))}"
+                    f"{self.name}: budget {budget!r} may not set grid axes {sorted(set(values) & self.grid_fields)}"
                 )
             if set(values) - BUDGET_KEYS:
                 raise ValueError(f"{self.name}: budget {budget!r} has unknown keys {sorted(set(values) - BUDGET_KEYS)}")
         kind = self.figure.get("kind", "curves")
         if kind not in FIGURE_KINDS:
             raise ValueError(f"{self.name}: figure kind {kind!r} unknown; choose one of {FIGURE_KINDS}")
+
+    def _check_variants(self, name: str, variants: dict[str, Any]) -> None:
+        if name in RUN_FIELDS:
+            raise ValueError(f"{self.name}: variant axis {name!r} may not be named like a RunConfig field")
+        if not variants:
+            raise ValueError(f"{self.name}: variant axis {name!r} needs at least one variant")
+        for label, fields in variants.items():
+            if "__" in str(label) or "/" in str(label):
+                raise ValueError(f"{self.name}: variant name {label!r} of {name!r} may not hold '__' or '/'")
+            if not isinstance(fields, dict) or not fields or set(fields) - (RUN_FIELDS - {"seed", "hyperparams"}):
+                raise ValueError(
+                    f"{self.name}: variant {label!r} of {name!r} needs a mapping of RunConfig fields, "
+                    f"got {fields!r}; choose among {sorted(RUN_FIELDS - {'seed', 'hyperparams'})}"
+                )
+
+    @property
+    def grid_fields(self) -> set[str]:
+        """The RunConfig fields the grid sets (an axis's own name, or the fields of its variants)."""
+        fields: set[str] = set()
+        for name, values in self.grid.items():
+            fields |= {key for variant in values.values() for key in variant} if isinstance(values, dict) else {name}
+        return fields
+
+    def axis_values(self, name: str) -> list[tuple[Any, dict[str, Any]]]:
+        """An axis as (value or variant name, RunConfig fields it sets) pairs."""
+        values = self.grid[name]
+        if isinstance(values, dict):
+            return list(values.items())
+        return [(value, {name: value}) for value in values]
 
     def expand(self, budget: str) -> list[Cell]:
         """Every grid point x seed at ``budget`` (``smoke``, ``paper``, ...), as validated RunConfigs."""
@@ -87,10 +123,11 @@ class StudyConfig:
         hyperparams = {**self.base.get("hyperparams", {}), **scale.pop("hyperparams", {})}
         names = list(self.grid)
         cells = []
-        for values in itertools.product(*(self.grid[name] for name in names)):
-            params = tuple(zip(names, values, strict=True))
+        for values in itertools.product(*(self.axis_values(name) for name in names)):
+            params = tuple((name, label) for name, (label, _) in zip(names, values, strict=True))
+            fields = {key: value for _, variant in values for key, value in variant.items()}
             for seed in range(seeds):
-                config = RunConfig(**{**self.base, **scale, **dict(params), "seed": seed, "hyperparams": hyperparams})
+                config = RunConfig(**{**self.base, **scale, **fields, "seed": seed, "hyperparams": hyperparams})
                 cells.append(Cell(params, seed, config))
         return cells
 

@@ -42,13 +42,17 @@ def study_record(out: str | Path) -> dict:
 def load_results(out: str | Path) -> pd.DataFrame:
     """Every evaluation of every finished or partial run: grid values, seed, step, reward, success."""
     out = Path(out)
-    axes = list(study_record(out)["study"]["grid"])
+    grid = study_record(out)["study"]["grid"]
     frames = []
     for csv_path in sorted(out.glob("runs/*/seed*/eval.csv")):
         run_config = json.loads((csv_path.parent / "config.json").read_text())["config"]
         frame = pd.read_csv(csv_path)
-        for axis in axes:
-            frame[axis] = run_config[axis]
+        key_parts = csv_path.parent.parent.name.split("__")  # the cell's key: axis-value__axis-value
+        for axis, values in grid.items():
+            if isinstance(values, dict):  # named variants: the name is in the run's folder
+                frame[axis] = next((label for label in values if f"{axis}-{label}" in key_parts), None)
+            else:
+                frame[axis] = run_config[axis]
         frame["seed"] = run_config["seed"]
         frame["run_id"] = str(csv_path.parent.relative_to(out / "runs"))
         frames.append(frame)
