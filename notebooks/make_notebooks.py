@@ -8,7 +8,7 @@ from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
 STUDIES = {
     "fig2_lr_schedules_agents": ("lr_schedules_agents", "Fig. 2: learning-rate schedules x number of agents (DQT)"),
     "fig4_noise_fixed_mean": ("noise_fixed_mean", "Fig. 4 (a, c): reward noise with mean 0, growing sigma"),
-    "fig4_noise_fixed_sigma": ("noise_fixed_sigma", "Fig. 4 (b, d): reward noise with sigma 1, growing mean, three reward arms"),
+    "fig4_noise_fixed_sigma": ("noise_fixed_sigma", "Fig. 4 (b, d): sigma 1, growing mean, three reward arms"),
     "fig5_auc_tasks": ("auc_tasks", "Fig. 5: AUC of success on four tasks, plain / median / median+debias reward"),
 }
 

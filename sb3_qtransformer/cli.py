@@ -30,7 +30,24 @@ def parse_hyperparams(pairs: list[str]) -> dict:
 def add_train_parser(sub) -> None:
     p = sub.add_parser("train", help="train QTransformer on a MetaWorld task (DQT with --agents > 1)")
     p.add_argument("--task", default="door-unlock-v3", help="MetaWorld v3 task (default: door-unlock-v3)")
-    p.add_argument("--agents", type=int, default=1, help="parallel agents, one SubprocVecEnv worker each")
+    p.add_argument("--agents", type=int, default=1, help="parallel agents (DQT), one process or Ray actor each")
+    p.add_argument(
+        "--backend",
+        choices=("subproc", "ray"),  # sb3_qtransformer.envs.BACKENDS (not imported here: the CLI starts fast)
+        default="subproc",
+        help="subproc: agents in SubprocVecEnv workers on this machine; ray: agents as Ray actors",
+    )
+    p.add_argument(
+        "--ray-address",
+        default=None,
+        help="with --backend ray: a running cluster ('auto', or host:port); default: start a local Ray",
+    )
+    p.add_argument(
+        "--async",
+        dest="asynchronous",
+        action="store_true",
+        help="with --backend ray: agents play on their own while the learner trains (Ape-X style)",
+    )
     p.add_argument(
         "--protocol",
         choices=PROTOCOLS,
@@ -85,6 +102,8 @@ def cmd_train(args: argparse.Namespace) -> int:
             task=args.task,
             protocol=args.protocol,
             agents=args.agents,
+            backend=args.backend,
+            asynchronous=args.asynchronous,
             lr_schedule=args.lr_schedule,
             noise_mean=args.noise_mean,
             noise_std=args.noise_std,
@@ -97,14 +116,21 @@ def cmd_train(args: argparse.Namespace) -> int:
             device=args.device,
             hyperparams=parse_hyperparams(args.hyperparams),
         )
-    except ValueError as error:
+    except (ValueError, ImportError) as error:
         print(f"sb3-qtransformer train: {error}", file=sys.stderr)
         return 2
     protocol = "" if config.protocol == "default" else f"-{config.protocol}"
     out = args.out or Path("runs") / f"{config.task}{protocol}-n{config.agents}-s{config.seed}"
     try:
-        summary = train_run(config, out, progress_bar=not args.no_progress, resume=not args.no_resume, verbose=1)
-    except ValueError as error:
+        summary = train_run(
+            config,
+            out,
+            progress_bar=not args.no_progress,
+            resume=not args.no_resume,
+            verbose=1,
+            ray_address=args.ray_address,
+        )
+    except (ValueError, ImportError) as error:
         print(f"sb3-qtransformer train: {error}", file=sys.stderr)
         return 2
     print(summary_line(summary, out))

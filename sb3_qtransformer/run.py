@@ -24,7 +24,7 @@ from typing import Any
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback
 
-from sb3_qtransformer.envs import check_task, make_agents
+from sb3_qtransformer.envs import check_backend, check_task, make_agents
 from sb3_qtransformer.evaluation import CSV_FIELDS, EvalCSVCallback
 from sb3_qtransformer.protocols import get_protocol
 from sb3_qtransformer.qtransformer import QTransformer
@@ -43,6 +43,8 @@ class RunConfig:
     task: str = "door-unlock-v3"
     protocol: str = "default"
     agents: int = 1
+    backend: str = "subproc"
+    asynchronous: bool = False
     lr_schedule: str | None = None
     noise_mean: float = 0.0
     noise_std: float = 0.0
@@ -59,6 +61,9 @@ class RunConfig:
     def __post_init__(self) -> None:
         self.task = check_task(self.task)
         get_protocol(self.protocol)
+        check_backend(self.backend)
+        if self.asynchronous and self.backend != "ray":
+            raise ValueError("asynchronous agents need backend='ray' (--backend ray --async)")
         if self.lr_schedule is not None:
             check_schedule_name(self.lr_schedule)
         for name in ("agents", "timesteps", "eval_freq", "eval_episodes", "n_samples"):
@@ -129,9 +134,17 @@ def _drop_rows_after(csv_path: Path, timesteps: int) -> None:
 
 
 def train_run(
-    config: RunConfig, out_dir: str | Path, progress_bar: bool = False, resume: bool = True, verbose: int = 0
+    config: RunConfig,
+    out_dir: str | Path,
+    progress_bar: bool = False,
+    resume: bool = True,
+    verbose: int = 0,
+    ray_address: str | None = None,
 ) -> dict[str, Any]:
     """Train QTransformer as ``config`` says, writing result files to ``out_dir``; return the summary.
+
+    With ``backend="ray"`` the agents are Ray actors (a local Ray, or the cluster at ``ray_address``),
+    and with ``asynchronous`` they play on their own while the learner trains (``AsyncQTransformer``).
 
     With ``resume`` (default), a folder holding a finished run is left as it is, one holding a
     checkpoint goes on from it (weights, optimizer, step count; the replay buffer starts empty), and a
@@ -170,14 +183,21 @@ def train_run(
         n_samples=config.n_samples,
         debias=config.debias,
         env_kwargs=protocol.env_kwargs(),
+        backend=config.backend,
+        ray_address=ray_address,
     )
+    algorithm = QTransformer
+    if config.asynchronous:
+        from sb3_qtransformer.async_dqt import AsyncQTransformer
+
+        algorithm = AsyncQTransformer
     centering_path = out / "centering.json" if config.debias else None
     # clean reward: what the task pays
     eval_env = make_agents(config.task, 1, seed=config.seed + 10_000, env_kwargs=protocol.env_kwargs())
     total_timesteps = protocol.sb3_timesteps(config.timesteps, config.agents)
     try:
         if resume and model_path.exists():
-            model = QTransformer.load(model_path, env=env, device=config.device)
+            model = algorithm.load(model_path, env=env, device=config.device)
             _drop_rows_after(csv_path, model.num_timesteps)
             if centering_path is not None and centering_path.exists():  # the agents' running reward means
                 for index, state in enumerate(json.loads(centering_path.read_text())):
@@ -187,7 +207,7 @@ def train_run(
         else:
             csv_path.unlink(missing_ok=True)
             hyperparams = protocol.algo_kwargs(config.agents, config.hyperparams)
-            model = QTransformer("MlpPolicy", env, seed=config.seed, device=config.device, **hyperparams)
+            model = algorithm("MlpPolicy", env, seed=config.seed, device=config.device, **hyperparams)
         evaluation = EvalCSVCallback(
             eval_env,
             csv_path,
@@ -230,9 +250,23 @@ def train_run(
         "wall_time_s": round(wall, 1),
         "steps_per_s": round((model.num_timesteps - start_step) / max(wall, 1e-9), 1),
         "torch_threads": th.get_num_threads(),
+        **agent_faults(model, env),
     }
     summary_path.write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def agent_faults(model, env) -> dict[str, Any]:
+    """Restarted agents (Ray backend) and, for asynchronous agents, lost episodes, policy lag, idle time."""
+    found: dict[str, Any] = {}
+    if hasattr(env, "restarts"):
+        found["agent_restarts"] = sum(env.restarts)
+    if hasattr(model, "stats"):
+        found.update({key: model.stats[key] for key in ("episodes", "episodes_lost", "transitions_lost")})
+        found["policy_lag_updates"] = round(model.policy_lag(), 1)
+        found["learner_idle_fraction"] = round(model.idle_fraction(), 3)
+        found["updates_per_transition"] = round(model._n_updates / max(model.num_timesteps, 1), 4)
+    return found
 
 
 def summary_line(summary: dict[str, Any], out_dir: str | Path) -> str:
