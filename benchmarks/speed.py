@@ -104,12 +104,31 @@ def latency_ms(model, obs: np.ndarray, n: int = 300) -> float:
     return statistics.median(times) * 1e3
 
 
+def predict_table(qt, sac) -> None:
+    """Deterministic predict latency of QT (eager, and with ``compile_decode``) and SAC, same weights."""
+    compiled = QTransformer("MlpPolicy", qt.env, seed=0, **{**COMMON, "policy_kwargs": {"compile_decode": True}})
+    compiled.policy.load_state_dict(qt.policy.state_dict())
+    print("\n## predict latency, deterministic (median ms); compiled = policy_kwargs compile_decode=True")
+    obs_space = qt.observation_space
+    for batch in (1, 4, 11):
+        obs = np.stack([obs_space.sample() for _ in range(batch)]) if batch > 1 else obs_space.sample()
+        start = time.perf_counter()
+        compiled.predict(obs, deterministic=True)  # compiles for this batch size
+        compile_s = time.perf_counter() - start
+        qt_ms, compiled_ms, sac_ms = latency_ms(qt, obs), latency_ms(compiled, obs), latency_ms(sac, obs)
+        print(
+            f"batch {batch:2d}: QT {qt_ms:.3f} ms ({qt_ms / sac_ms:.2f}x SAC), compiled {compiled_ms:.3f} ms "
+            f"({compiled_ms / sac_ms:.2f}x SAC, compiled in {compile_s:.0f} s), SAC {sac_ms:.3f} ms"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--steps", type=int, default=1500, help="timed env steps per round")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--updates-only", action="store_true", help="only the update-time tables")
+    parser.add_argument("--predict-only", action="store_true", help="only the predict latency table")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     print(f"machine: {platform.processor() or platform.machine()}, torch {th.__version__}, threads {args.threads}")
@@ -119,6 +138,9 @@ def main() -> None:
         return
 
     models = {"qtransformer": make(QTransformer), "sac": make(SAC)}
+    if args.predict_only:
+        predict_table(models["qtransformer"], models["sac"])
+        return
     for model in models.values():
         model.learn(COMMON["learning_starts"] + 200)  # fill the buffer past learning_starts, warm up
     speeds: dict[str, list[float]] = {name: [] for name in models}
@@ -143,12 +165,7 @@ def main() -> None:
     print(f"QT achieved {achieved:.1f} GFLOP/s; fp32 matmul peak {peak:.1f} GFLOP/s ({100 * achieved / peak:.0f}%)")
     print(f"bf16 matmul peak {bf16_peak:.1f} GFLOP/s")
 
-    print("\n## predict latency, deterministic (median ms)")
-    obs_space = qt.observation_space
-    for batch in (1, 4, 11):
-        obs = np.stack([obs_space.sample() for _ in range(batch)]) if batch > 1 else obs_space.sample()
-        qt_ms, sac_ms = latency_ms(qt, obs), latency_ms(models["sac"], obs)
-        print(f"batch {batch:2d}: QT {qt_ms:.3f} ms, SAC {sac_ms:.3f} ms, ratio {qt_ms / sac_ms:.2f}")
+    predict_table(qt, models["sac"])
 
     update_table()
 

@@ -61,3 +61,35 @@ def test_q_values_depend_only_on_previous_dims():
     assert th.allclose(q[:, :2], q_changed[:, :2])  # dims 1-2 do not see a2
     assert not th.allclose(q[:, 2], q_changed[:, 2])  # dim 3 does
     assert th.allclose(q_net.first_dim_q_values(obs), q[:, 0], atol=1e-6)
+
+
+class _SmallEnv(gym.Env):
+    observation_space = gym.spaces.Box(-np.inf, np.inf, (7,), np.float32)
+    action_space = gym.spaces.Box(-1, 1, (3,), np.float32)
+
+
+def test_compiled_decode_equals_eager_and_survives_save(tmp_path):
+    compiled = QTransformer("MlpPolicy", _SmallEnv(), policy_kwargs={"n_bins": 32, "compile_decode": True}, seed=1)
+    obs = th.randn(5, 7)
+    with th.inference_mode():
+        eager = compiled.q_net._greedy_bins(obs)
+    assert th.equal(compiled.q_net.greedy_bins(obs), eager)
+    compiled.save(tmp_path / "m.zip")
+    assert QTransformer.load(tmp_path / "m.zip").q_net.compile_decode
+
+
+def test_compile_failure_falls_back_to_eager(monkeypatch):
+    def broken_compile(fn, **kwargs):
+        def run(*args):
+            raise RuntimeError("no C++ compiler")
+
+        return run
+
+    monkeypatch.setattr(th, "compile", broken_compile)
+    model = QTransformer("MlpPolicy", _SmallEnv(), policy_kwargs={"n_bins": 32, "compile_decode": True}, seed=1)
+    obs = th.randn(4, 7)
+    with pytest.warns(UserWarning, match="torch.compile failed .*no C\\+\\+ compiler.*decoding eagerly"):
+        bins = model.q_net.greedy_bins(obs)
+    with th.inference_mode():
+        assert th.equal(bins, model.q_net._greedy_bins(obs))
+    assert not model.q_net.compile_decode  # eager from now on

@@ -4,6 +4,7 @@ Shapes in comments use B = batch, N = action dimensions, K = bins per dimension,
 H = Q-heads (1, or 2 for twin heads), D = ``d_model``.
 """
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -139,6 +140,8 @@ class QTransformerNetwork(BasePolicy):
         basis functions per dimension, interpolated across the bins (``rbf_basis``) for both the Q-values
         and the action tokens, so neighbouring bins share what they learn
     :param precision: "auto" (bf16 autocast where the hardware runs it fast), "bf16" or "fp32"
+    :param compile_decode: ``torch.compile`` the greedy decode (one graph for all dimensions; compiled
+        on the first call for each batch size, eager if compiling fails)
     :param normalize_images: as in SB3
     """
 
@@ -161,12 +164,15 @@ class QTransformerNetwork(BasePolicy):
         dueling: bool = False,
         bin_basis: int | None = 32,
         precision: str = "auto",
+        compile_decode: bool = False,
         normalize_images: bool = True,
     ):
         super().__init__(
             observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
         )
         self.precision = check_precision(precision)
+        self.compile_decode = bool(compile_decode)
+        self._compiled_decode: Any = None
         self.n_dims = int(np.prod(action_space.shape))
         self.n_bins = n_bins
         self.n_q_heads = n_q_heads
@@ -260,6 +266,21 @@ class QTransformerNetwork(BasePolicy):
         :return: greedy bins (B, N)
         """
         with th.inference_mode():
+            if self.compile_decode:
+                return self._decode_compiled(obs)
+            return self._greedy_bins(obs)
+
+    def _decode_compiled(self, obs: PyTorchObs) -> th.Tensor:
+        if self._compiled_decode is None:
+            self._compiled_decode = th.compile(self._greedy_bins, dynamic=False)
+        try:
+            return self._compiled_decode(obs)
+        except Exception as error:  # no C++ toolchain, an unsupported op, ...: stay eager from now on
+            warnings.warn(
+                f"compile_decode: torch.compile failed ({type(error).__name__}: {error}); decoding eagerly",
+                stacklevel=3,
+            )
+            self.compile_decode = False
             return self._greedy_bins(obs)
 
     def _greedy_bins(self, obs: PyTorchObs) -> th.Tensor:
@@ -291,6 +312,7 @@ class QTransformerNetwork(BasePolicy):
             dueling=self.dueling,
             bin_basis=self.bin_basis,
             precision=self.precision,
+            compile_decode=self.compile_decode,
         )
         return data
 
@@ -315,6 +337,8 @@ class QTransformerPolicy(BasePolicy):
     :param bin_basis: ``None`` (a Q-value per bin) or the number of smooth basis functions per dimension
     :param precision: "auto" (bf16 autocast for the transformer where the hardware runs it fast: AMX or
         AVX512-BF16 CPUs, CUDA GPUs with bf16), "bf16", or "fp32" (off)
+    :param compile_decode: ``torch.compile`` the greedy decode (``predict``): about 3x faster at batch 1
+        on CPU once compiled, after a compile of tens of seconds per batch size
     :param features_extractor_class: SB3 features extractor class
     :param features_extractor_kwargs: its keyword arguments
     :param normalize_images: as in SB3
@@ -341,6 +365,7 @@ class QTransformerPolicy(BasePolicy):
         dueling: bool = False,
         bin_basis: int | None = 32,
         precision: str = "auto",
+        compile_decode: bool = False,
         features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
         features_extractor_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
@@ -378,6 +403,7 @@ class QTransformerPolicy(BasePolicy):
             "dueling": dueling,
             "bin_basis": bin_basis,
             "precision": check_precision(precision),
+            "compile_decode": bool(compile_decode),
             "normalize_images": normalize_images,
         }
         self._build(lr_schedule)
