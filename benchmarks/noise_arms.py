@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from seed_code_compare import DEFAULT_REFERENCE, save_success_figure  # a script beside this one
 
 from sb3_qtransformer.experiments import auc
 
-DEFAULT_REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "seed_code_eval_logs.csv"
 SEED_CODE_CELLS = {"seed code, median, mu 0 sigma 0.1": "0,0.1", "seed code, median, mu 20 sigma 1": "20,1"}
 
 
@@ -88,16 +88,8 @@ def main() -> None:
         for style, (label, run) in zip(("k:", "k--"), curves.items(), strict=True):
             within = run[run["env_step_per_agent"] <= span]
             ax.plot(within["env_step_per_agent"], within["success"], style, label=label)
-        ax.set_xlabel("env steps of one agent")
-        ax.set_ylabel("eval success (last step)")
-        ax.set_ylim(-0.03, 1.03)
-        ax.set_title("door-unlock-v3, 1 agent: reward arms under noise (mean +- s.d.)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-        fig.tight_layout()
-        args.figure.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(args.figure, dpi=110)
-        print(f"wrote {args.figure}")
+        title = "door-unlock-v3, 1 agent: reward arms under noise (mean +- s.d.)"
+        save_success_figure(fig, ax, title, args.figure, legend_size=7)
 
 
 if __name__ == "__main__":

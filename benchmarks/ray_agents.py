@@ -14,18 +14,20 @@ Learning (``--learning``): sync vs async Ray agents at equal env steps on Pendul
 """
 
 import argparse
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import ray
 import torch as th
-from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
 from sb3_qtransformer import QTransformer
 from sb3_qtransformer.async_dqt import AsyncQTransformer
 from sb3_qtransformer.envs import make_agents
+from sb3_qtransformer.evaluation import EvalCSVCallback
 from sb3_qtransformer.ray_agents import RayVecEnv
 
 MODES = ("subproc", "ray-sync", "ray-async")
@@ -58,10 +60,13 @@ def learning(mode: str, n_agents: int, steps: int, seed: int, eval_every: int) -
     env = make_vec_env("Pendulum-v1", n_envs=n_agents, seed=seed, vec_env_cls=vec_env_cls)
     eval_env = make_vec_env("Pendulum-v1", n_envs=1, seed=seed + 10_000)
     model = build(mode, env, learning_starts=1000, seed=seed)
-    evaluation = EvalCallback(eval_env, eval_freq=max(eval_every // n_agents, 1), n_eval_episodes=5, verbose=0)
-    model.learn(steps, callback=evaluation)
+    with tempfile.TemporaryDirectory() as folder:
+        evaluation = EvalCSVCallback(
+            eval_env, Path(folder) / "eval.csv", eval_every, n_eval_episodes=5, n_envs=n_agents
+        )
+        model.learn(steps, callback=evaluation)
     env.close()
-    return [float(np.mean(results)) for results in evaluation.evaluations_results]
+    return [row["mean_reward"] for row in evaluation.rows]
 
 
 def main() -> None:

@@ -72,16 +72,21 @@ def main() -> None:
         for index, (run, frame) in enumerate(zip(args.runs, ours, strict=True)):
             ax.plot(frame["step"], frame["success"], color="C0", alpha=0.7, label=args.label if index == 0 else None)
             ax.annotate(run.name, (frame["step"].iloc[-1], frame["success"].iloc[-1]), fontsize=7, color="C0")
-        ax.set_xlabel("env steps of one agent")
-        ax.set_ylabel("eval success (last step)")
-        ax.set_ylim(-0.03, 1.03)
-        ax.set_title(f"door-unlock-v3, {args.agents} agent(s)")
-        ax.grid(alpha=0.3)
-        ax.legend()
-        fig.tight_layout()
-        args.figure.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(args.figure, dpi=110)
-        print(f"wrote {args.figure}")
+        save_success_figure(fig, ax, f"door-unlock-v3, {args.agents} agent(s)", args.figure)
+
+
+def save_success_figure(fig, ax, title: str, path: Path, legend_size: float | None = None) -> None:
+    """Label a success-vs-env-steps plot the protocol's way and save it to ``path``."""
+    ax.set_xlabel("env steps of one agent")
+    ax.set_ylabel("eval success (last step)")
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=legend_size)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":

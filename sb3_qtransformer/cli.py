@@ -130,7 +130,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             verbose=1,
             ray_address=args.ray_address,
         )
-    except (ValueError, ImportError) as error:
+    except (ValueError, ImportError, ConnectionError) as error:  # ConnectionError: no Ray cluster there
         print(f"sb3-qtransformer train: {error}", file=sys.stderr)
         return 2
     print(summary_line(summary, out))
