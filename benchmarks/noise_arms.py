@@ -26,7 +26,7 @@ SEED_CODE_CELLS = {"seed code, median, mu 0 sigma 0.1": "0,0.1", "seed code, med
 
 
 def read_arm(pattern: str) -> list[pd.DataFrame]:
-    runs = [pd.read_csv(Path(folder) / "eval.csv") for folder in sorted(glob.glob(pattern))]
+    runs = [pd.read_csv(Path(f) / "eval.csv") for f in sorted(glob.glob(pattern)) if (Path(f) / "eval.csv").exists()]
     if not runs:
         raise SystemExit(f"no run folders match {pattern!r}")
     return runs

@@ -33,9 +33,13 @@ from sb3_qtransformer.ray_agents import RayVecEnv
 MODES = ("subproc", "ray-sync", "ray-async")
 
 
+WEIGHTS_INTERVAL = {"weights_interval": 100}  # AsyncQTransformer's K (--weights-interval)
+
+
 def build(mode: str, env, **kwargs):
-    algorithm = AsyncQTransformer if mode == "ray-async" else QTransformer
-    return algorithm("MlpPolicy", env, **kwargs)
+    if mode == "ray-async":
+        return AsyncQTransformer("MlpPolicy", env, **WEIGHTS_INTERVAL, **kwargs)
+    return QTransformer("MlpPolicy", env, **kwargs)
 
 
 def speed(mode: str, n_agents: int, steps: int) -> dict[str, float]:
@@ -78,10 +82,15 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     parser.add_argument("--eval-every", type=int, default=2000)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--weights-interval", type=int, default=100, help="async: new weights every K updates")
     args = parser.parse_args()
+    WEIGHTS_INTERVAL["weights_interval"] = args.weights_interval
     th.set_num_threads(args.threads)
     ray.init(log_to_driver=False, include_dashboard=False)
-    print(f"ray {ray.__version__}, {ray.cluster_resources().get('CPU', 0):.0f} CPUs, torch threads {args.threads}")
+    print(
+        f"ray {ray.__version__}, {ray.cluster_resources().get('CPU', 0):.0f} CPUs, torch threads {args.threads}, "
+        f"async weights every {args.weights_interval} updates"
+    )
 
     if args.learning:
         modes = [m for m in args.modes if m != "subproc"] or list(MODES[1:])

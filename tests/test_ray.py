@@ -69,6 +69,19 @@ class KillAgent(BaseCallback):
         return True
 
 
+class Interrupt(BaseCallback):
+    """Raises KeyboardInterrupt (Ctrl-C) at step ``at``."""
+
+    def __init__(self, at):
+        super().__init__()
+        self.at = at
+
+    def _on_step(self):
+        if self.num_timesteps >= self.at:
+            raise KeyboardInterrupt
+        return True
+
+
 def test_ray_vec_env_matches_subproc_and_reaches_the_wrappers():
     kwargs = {"noise_mean": 5.0, "noise_std": 1.0, "robust": True, "debias": True}
     ray_env = make_agents("reach-v3", 2, seed=3, backend="ray", **kwargs)
@@ -119,6 +132,13 @@ def test_async_counts_ratio_lag_and_resume(tmp_path):
     assert again.stats["transitions"] == steps and again.replay_ratio == pytest.approx(0.5)
     again.learn(200, reset_num_timesteps=False)
     assert again.num_timesteps >= steps + 200 and again.stats["transitions"] == again.num_timesteps
+    buffered, received = again.replay_buffer.size(), again.stats["transitions"]
+    with pytest.raises(KeyboardInterrupt):  # Ctrl-C: the learner stops, keeps what it received
+        again.learn(1000, callback=Interrupt(at=again.num_timesteps + 100), reset_num_timesteps=False)
+    assert again._requests == {} and again.stats["transitions"] == again.num_timesteps
+    assert again.replay_buffer.size() - buffered == again.stats["transitions"] - received >= 100
+    again.learn(100, reset_num_timesteps=False)  # and the same agents serve the next learn()
+    assert again.stats["transitions"] == again.num_timesteps
     env.close()
 
 
