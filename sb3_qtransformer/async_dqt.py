@@ -28,6 +28,7 @@ from ray.exceptions import RayActorError
 from stable_baselines3.common.type_aliases import MaybeCallback
 
 from sb3_qtransformer.qtransformer import QTransformer
+from sb3_qtransformer.qtransformer.qtransformer import check_rewards
 from sb3_qtransformer.ray_agents import RayVecEnv
 
 ACTOR_EPSILONS = ("learner", "apex")
@@ -196,6 +197,7 @@ class AsyncQTransformer(QTransformer):
         lag = self._n_updates - self._request_version[index]
         self.stats["policy_lag_sum"] += lag
         self.logger.record("async/policy_lag", lag)
+        check_rewards(episode["rewards"])
         obs, next_obs = episode["obs"], episode["next_obs"]
         for t in range(steps):
             self.replay_buffer.add(

@@ -31,6 +31,15 @@ SAME_STEP_TARGETS = ("online", "target")
 REGULARIZERS = ("cql", "min_value", "none")
 
 
+def check_rewards(rewards: np.ndarray) -> None:
+    """Refuse a NaN or infinite reward before it reaches the replay buffer (it would make a NaN model)."""
+    if not np.isfinite(rewards).all():
+        raise ValueError(
+            f"QTransformer: the environment returned a NaN or infinite reward ({rewards}); "
+            "check the environment or reward wrapper (for example the noise parameters)"
+        )
+
+
 def bellman_targets(
     next_dim_q_max: th.Tensor,
     next_state_q_max: th.Tensor,
@@ -285,6 +294,10 @@ class QTransformer(OffPolicyAlgorithm):
             return squared.sum(dim=-1).mean() / (self.n_bins - 1)
         return q_values.new_zeros(())
 
+    def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
+        check_rewards(reward)  # here, on the host: train() then needs no device sync to check them
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
@@ -294,11 +307,6 @@ class QTransformer(OffPolicyAlgorithm):
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             # For n-step replay, the discount is gamma**n (when no early termination)
             discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
-            if not th.isfinite(replay_data.rewards).all():
-                raise ValueError(
-                    "QTransformer.train(): the replay buffer holds a NaN or infinite reward; "
-                    "check the environment or reward wrapper (for example the noise parameters)"
-                )
             action_bins = actions_to_bins(replay_data.actions.flatten(1), self.n_bins)  # (B, N)
 
             q_values = self.q_net(replay_data.observations, action_bins)  # (B, N, H, K)
