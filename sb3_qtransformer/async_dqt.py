@@ -102,11 +102,10 @@ class AsyncQTransformer(QTransformer):
         finally:
             self.n_envs = n_envs
         if self.replay_ratio is None:
-            train_freq = self.train_freq.frequency if hasattr(self.train_freq, "frequency") else self.train_freq
-            self.replay_ratio = max(self.gradient_steps, 1) / (int(train_freq) * self.n_envs)
+            self.replay_ratio = max(self.gradient_steps, 1) / (self.train_freq.frequency * self.n_envs)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_requests", "_weights", "_versions", "_request_version", "_policy"]
+        return [*super()._excluded_save_params(), "_requests", "_weights", "_versions", "_policy"]
 
     # --- the agents' side ------------------------------------------------------------------------
     def _publish_weights(self) -> None:
@@ -120,7 +119,8 @@ class AsyncQTransformer(QTransformer):
         self._versions[index] = -1
 
     def _request(self, index: int) -> None:
-        """Ask agent ``index`` for one episode, with new weights if it has older ones."""
+        """Ask agent ``index`` for one episode, with new weights if it has older ones (``_versions[index]``:
+        the version of the weights the agent acts with, -1 for none)."""
         weights = self._weights if self._versions[index] != self._weights_version else None
         self._versions[index] = self._weights_version
         if self.actor_epsilons == "apex":
@@ -130,13 +130,12 @@ class AsyncQTransformer(QTransformer):
         random = self.num_timesteps + self._in_flight_steps() < self.learning_starts
         ref = self.env.actors[index].run_episode.remote(weights, epsilon, random)
         self._requests[ref] = index
-        self._request_version[index] = self._weights_version
 
     def _in_flight_steps(self) -> int:
         return len(self._requests) * (self._episode_steps or 0)
 
     def _start_agents(self) -> None:
-        self._requests, self._versions, self._request_version = {}, [-1] * self.n_envs, [0] * self.n_envs
+        self._requests, self._versions = {}, [-1] * self.n_envs
         self._episode_steps = getattr(self, "_episode_steps", None)
         saved = io.BytesIO()
         self.save(saved)
@@ -194,7 +193,7 @@ class AsyncQTransformer(QTransformer):
     def _add_episode(self, episode: dict[str, Any], index: int, callback) -> bool:
         steps = len(episode["rewards"])
         self._episode_steps = steps
-        lag = self._n_updates - self._request_version[index]
+        lag = self._n_updates - self._versions[index]
         self.stats["policy_lag_sum"] += lag
         self.logger.record("async/policy_lag", lag)
         check_rewards(episode["rewards"])

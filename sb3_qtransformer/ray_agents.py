@@ -11,7 +11,6 @@ the lost episode as ended by a time limit, with ``info["agent_restarted"] = True
 """
 
 import io
-import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -96,7 +95,7 @@ class EnvActor:
             "dones": [],
             "truncated": [],
         }
-        start, info, done = time.perf_counter(), {}, False
+        info, done = {}, False
         while not done:
             action, buffer_action = model._sample_action(learning_starts=1 if random else 0, n_envs=1)
             new_obs, rewards, dones, infos = self.venv.step(action)
@@ -111,7 +110,6 @@ class EnvActor:
         episode = {name: _concat(values) for name, values in columns.items()}
         episode["episode_info"] = info.get("episode")
         episode["is_success"] = info.get("is_success")
-        episode["wall_s"] = time.perf_counter() - start
         return episode
 
 
