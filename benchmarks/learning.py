@@ -4,7 +4,13 @@ Same env, batch size, update ratio (1 gradient step per env step) and eval proto
 each algorithm otherwise keeps its defaults. Prints one line per evaluation and a summary table,
 and writes every evaluation to ``--out`` (CSV: algo, seed, step, mean_reward, success_rate, ...).
 
+With ``--protocol paper`` (or ``paper-small``) both run on that protocol's env (200-step episodes,
+action repeat 2, last-step success), ``--steps`` and ``--eval-freq`` count raw env steps as the
+protocol's x-axis does, QTransformer takes the protocol's hyperparameters and SAC keeps its defaults
+(batch 256, one update per decision; it sees the reward summed over the repeat, unscaled).
+
     python benchmarks/learning.py --task door-unlock-v3 --steps 50000 --seeds 0 1 2
+    python benchmarks/learning.py --protocol paper --algos sac --steps 200000 --eval-freq 10000 --seeds 0 1 2
 """
 
 import argparse
@@ -18,19 +24,32 @@ from stable_baselines3 import SAC
 from sb3_qtransformer import QTransformer
 from sb3_qtransformer.envs import make_agents
 from sb3_qtransformer.evaluation import EvalCSVCallback
+from sb3_qtransformer.protocols import PROTOCOLS, Protocol, get_protocol
 
 ALGOS = {"qtransformer": QTransformer, "sac": SAC}
 
 
-def run(algo: str, task: str, steps: int, seed: int, eval_freq: int, eval_episodes: int, out_dir: Path) -> None:
-    env = make_agents(task, 1, seed=seed)
-    eval_env = make_agents(task, 1, seed=10_000 + seed)
+def run(
+    algo: str, task: str, steps: int, seed: int, eval_freq: int, eval_episodes: int, out_dir: Path, protocol: Protocol
+) -> None:
+    env = make_agents(task, 1, seed=seed, env_kwargs=protocol.env_kwargs())
+    eval_env = make_agents(task, 1, seed=10_000 + seed, env_kwargs=protocol.env_kwargs())
     csv_path = out_dir / f"{algo}_seed{seed}.csv"
     csv_path.unlink(missing_ok=True)
-    callback = EvalCSVCallback(eval_env, csv_path, eval_freq=eval_freq, n_eval_episodes=eval_episodes, log_path=None)
-    model = ALGOS[algo]("MlpPolicy", env, batch_size=256, train_freq=1, gradient_steps=1, seed=seed)
+    callback = EvalCSVCallback(
+        eval_env,
+        csv_path,
+        eval_freq=protocol.sb3_timesteps(eval_freq, 1),
+        n_eval_episodes=eval_episodes,
+        x_per_timestep=protocol.x_per_timestep(1),
+        log_path=None,
+    )
+    kwargs = {"batch_size": 256, "train_freq": 1, "gradient_steps": 1}
+    if algo == "qtransformer" and protocol.name != "default":
+        kwargs = protocol.algo_kwargs(1)
+    model = ALGOS[algo]("MlpPolicy", env, seed=seed, **kwargs)
     start = time.perf_counter()
-    model.learn(steps, callback=callback)
+    model.learn(protocol.sb3_timesteps(steps, 1), callback=callback)
     print(f"{algo} seed {seed}: {steps} steps in {time.perf_counter() - start:.0f}s", flush=True)
 
 
@@ -82,6 +101,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=50_000)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--algos", nargs="+", default=list(ALGOS), choices=list(ALGOS))
+    parser.add_argument("--protocol", default="default", choices=list(PROTOCOLS))
     parser.add_argument("--eval-freq", type=int, default=5_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)
@@ -93,10 +113,11 @@ def main() -> None:
         summarize(args.out, args.task, args.figure)
         return
     th.set_num_threads(args.threads)
+    protocol = get_protocol(args.protocol)
     args.out.mkdir(parents=True, exist_ok=True)
     for seed in args.seeds:
         for algo in args.algos:
-            run(algo, args.task, args.steps, seed, args.eval_freq, args.eval_episodes, args.out)
+            run(algo, args.task, args.steps, seed, args.eval_freq, args.eval_episodes, args.out, protocol)
     summarize(args.out, args.task, args.figure)
 
 

@@ -33,6 +33,23 @@ def window_mean(frame: pd.DataFrame, step_column: str, x: int, width: int = 50_0
     return float(rows["success"].mean())
 
 
+def read_runs(paths: list[Path]) -> list[pd.DataFrame]:
+    """Evaluations of run folders (their ``eval.csv``) or CSV files, with a ``success`` column."""
+    return [
+        pd.read_csv(path / "eval.csv" if path.is_dir() else path).rename(columns={"success_rate": "success"})
+        for path in paths
+    ]
+
+
+def cells(runs: list[pd.DataFrame], x: int) -> tuple[str, str]:
+    """Success at ``x`` (mean +- s.d. over runs) and the mean over (x - 50k, x], as table cells."""
+    values = pd.Series([at_or_before(run, "step", x) for run in runs]).dropna()
+    windows = pd.Series([window_mean(run, "step", x) for run in runs]).dropna()
+    at_x = f"{values.mean():.2f} +- {values.std(ddof=0):.2f} ({len(values)})" if len(values) else "not reached"
+    window = f"{windows.mean():.2f} ({len(windows)})" if len(windows) else "not reached"
+    return at_x, window
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", type=Path, nargs="+", help="run folders of one configuration (one per seed)")
@@ -40,25 +57,30 @@ def main() -> None:
     parser.add_argument("--experiment", default="linear", help="seed-code experiment to compare with")
     parser.add_argument("--reference", type=Path, default=DEFAULT_REFERENCE)
     parser.add_argument("--label", default="QTransformer (paper protocol)")
+    parser.add_argument("--baseline", type=Path, nargs="*", default=[], help="run folders or CSVs of a baseline")
+    parser.add_argument("--baseline-label", default="SAC (paper protocol)")
     parser.add_argument("--figure", type=Path, default=None)
     args = parser.parse_args()
 
     reference = pd.read_csv(args.reference)
     seed_code = reference[(reference["experiment"] == args.experiment) & (reference["agents"] == args.agents)]
     seed_code = seed_code.drop_duplicates("env_step_per_agent").sort_values("env_step_per_agent")
-    ours = [pd.read_csv(run / "eval.csv").rename(columns={"success_rate": "success"}) for run in args.runs]
+    groups = {args.label: (args.runs, read_runs(args.runs))}
+    if args.baseline:
+        groups[args.baseline_label] = (args.baseline, read_runs(args.baseline))
 
-    print(f"success at x = env steps of one agent, {args.agents} agent(s); ours: {len(ours)} seed(s)")
-    print("| x | seed code at x | ours at x (mean +- s.d., seeds) | seed code, mean over (x-50k, x] | ours, same |")
-    print("| --- | --- | --- | --- | --- |")
+    seeds = [len(runs) for _, runs in groups.values()]
+    print(f"success at x = env steps of one agent, {args.agents} agent(s); seeds per group: {seeds}")
+    header = ["x", "seed code at x"] + [f"{label} at x (mean +- s.d., seeds)" for label in groups]
+    header += ["seed code, mean over (x-50k, x]"] + [f"{label}, same" for label in groups]
+    print("| " + " | ".join(header) + " |")
+    print("|" + " --- |" * len(header))
     for x in CHECKPOINTS:
-        values = pd.Series([at_or_before(run, "step", x) for run in ours]).dropna()
-        windows = pd.Series([window_mean(run, "step", x) for run in ours]).dropna()
+        at_x, window = zip(*(cells(runs, x) for _, runs in groups.values()), strict=True)
         reference_value = at_or_before(seed_code, "env_step_per_agent", x)
         reference_window = window_mean(seed_code, "env_step_per_agent", x)
-        mine = f"{values.mean():.2f} +- {values.std(ddof=0):.2f} ({len(values)})" if len(values) else "not reached"
-        mine_window = f"{windows.mean():.2f} ({len(windows)})" if len(windows) else "not reached"
-        print(f"| {x:,} | {reference_value:.2f} | {mine} | {reference_window:.2f} | {mine_window} |")
+        row = [f"{x:,}", f"{reference_value:.2f}", *at_x, f"{reference_window:.2f}", *window]
+        print("| " + " | ".join(row) + " |")
 
     if args.figure is not None:
         import matplotlib
@@ -69,9 +91,12 @@ def main() -> None:
         fig, ax = plt.subplots(figsize=(6.4, 3.8))
         label = f"seed code ({args.experiment})"
         ax.plot(seed_code["env_step_per_agent"], seed_code["success"], color="k", label=label)
-        for index, (run, frame) in enumerate(zip(args.runs, ours, strict=True)):
-            ax.plot(frame["step"], frame["success"], color="C0", alpha=0.7, label=args.label if index == 0 else None)
-            ax.annotate(run.name, (frame["step"].iloc[-1], frame["success"].iloc[-1]), fontsize=7, color="C0")
+        for color, (group_label, (paths, runs)) in zip(("C0", "C1"), groups.items(), strict=False):
+            for index, (path, frame) in enumerate(zip(paths, runs, strict=True)):
+                label = group_label if index == 0 else None
+                ax.plot(frame["step"], frame["success"], color=color, alpha=0.7, label=label)
+                name = path.name if path.is_dir() else path.stem
+                ax.annotate(name, (frame["step"].iloc[-1], frame["success"].iloc[-1]), fontsize=7, color=color)
         save_success_figure(fig, ax, f"door-unlock-v3, {args.agents} agent(s)", args.figure)
 
 
