@@ -9,6 +9,7 @@ and how many distinct greedy bins each action dimension takes over the last 500 
     python benchmarks/diagnose.py --task reach-v3 --steps 20000 --seed 0 --name default
     python benchmarks/diagnose.py --task reach-v3 --steps 20000 --kwargs '{"same_step_target": "target"}'
     python benchmarks/diagnose.py --kwargs '{"policy_kwargs": {"bin_basis": null}}' --name per-bin
+    python benchmarks/diagnose.py --action-noise 0.1 --name gauss01   # TD3-style noise on top of epsilon
 """
 
 import argparse
@@ -19,6 +20,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.noise import NormalActionNoise
 
 from sb3_qtransformer import QTransformer
 from sb3_qtransformer.envs import make_agents
@@ -64,11 +66,16 @@ def main() -> None:
     parser.add_argument("--every", type=int, default=2_500)
     parser.add_argument("--episodes", type=int, default=5)
     parser.add_argument("--kwargs", default="{}", help="QTransformer kwargs as JSON")
+    parser.add_argument("--action-noise", type=float, default=0.0, help="sigma of Gaussian action noise (0: none)")
     parser.add_argument("--name", default="run")
     args = parser.parse_args()
     th.set_num_threads(1)
     env, eval_env = make_agents(args.task, 1, seed=args.seed), make_agents(args.task, 1, seed=10_000 + args.seed)
-    model = QTransformer("MlpPolicy", env, seed=args.seed, **json.loads(args.kwargs))
+    kwargs = json.loads(args.kwargs)
+    if args.action_noise > 0:
+        dims = env.action_space.shape[0]
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(dims), args.action_noise * np.ones(dims))
+    model = QTransformer("MlpPolicy", env, seed=args.seed, **kwargs)
     model.learn(args.steps, callback=Diagnostics(eval_env, args.every, args.episodes, args.name))
 
 

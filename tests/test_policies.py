@@ -63,6 +63,30 @@ def test_q_values_depend_only_on_previous_dims():
     assert th.allclose(q_net.first_dim_q_values(obs), q[:, 0], atol=1e-6)
 
 
+@pytest.mark.parametrize("dueling", [False, True])
+@pytest.mark.parametrize("bin_basis", [32, None])
+def test_training_q_values_equal_forward_with_same_gradients(bin_basis, dueling):
+    space = gym.spaces.Box(-1, 1, (4,), np.float32)
+
+    class Env(gym.Env):
+        observation_space, action_space = gym.spaces.Box(-1, 1, (6,), np.float32), space
+
+    policy_kwargs = {"bin_basis": bin_basis, "dueling": dueling, "precision": "fp32"}
+    q_net = QTransformer("MlpPolicy", Env(), policy_kwargs=policy_kwargs, seed=1).q_net
+    obs, bins = th.randn(16, 6), th.randint(0, 256, (16, 4))
+    reference = q_net(obs, bins)  # (B, N, H, K)
+    reference_taken = reference.gather(3, bins[:, :, None, None].expand(-1, -1, 2, 1)).squeeze(3)
+    reference_grads = th.autograd.grad(reference_taken.square().sum(), list(q_net.parameters()), allow_unused=True)
+    taken, q_values = q_net.taken_and_all_q_values(obs, bins)
+    assert th.allclose(taken, reference_taken, atol=1e-4) and th.allclose(q_values, reference.detach(), atol=1e-4)
+    assert q_values.requires_grad == (bin_basis is None)  # the basis path builds all bins without a graph
+    grads = th.autograd.grad(taken.square().sum(), list(q_net.parameters()), allow_unused=True)
+    for grad, reference_grad in zip(grads, reference_grads, strict=True):
+        assert (grad is None) == (reference_grad is None)
+        if grad is not None:
+            assert th.allclose(grad, reference_grad, atol=1e-4, rtol=1e-3)
+
+
 class _SmallEnv(gym.Env):
     observation_space = gym.spaces.Box(-np.inf, np.inf, (7,), np.float32)
     action_space = gym.spaces.Box(-1, 1, (3,), np.float32)

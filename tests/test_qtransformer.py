@@ -121,12 +121,12 @@ def test_logger_keys(td_loss, regularizer, tmp_path):
     for key in [
         "train/loss",
         "train/td_loss",
-        "train/conservative_loss",
         "train/q_mean",
         "train/learning_rate",
         "rollout/exploration_rate",
     ]:
         assert key in keys | header
+    assert ("train/conservative_loss" in keys | header) == (regularizer != "none")  # logged when in the loss
     assert "rollout/success_rate" not in header  # infos carry no is_success here
 
 

@@ -45,6 +45,7 @@ def rbf_basis(n_bins: int, n_basis: int) -> th.Tensor:
     width = 2.0 / max(n_basis - 1, 1)
     bins = bins_to_actions(th.arange(n_bins), n_bins)  # (K,)
     bumps = th.exp(-0.5 * ((bins[:, None] - centres[None, :]) / width) ** 2)  # (K, M)
+    bumps = bumps.masked_fill(bumps < 1e-6, 0.0)  # no denormal floats: CPU matmuls over them run ~10x slower
     return bumps / bumps.sum(dim=1, keepdim=True)
 
 
@@ -253,6 +254,35 @@ class QTransformerNetwork(BasePolicy):
             tokens = th.cat([self.state_token(obs), self.action_tokens(action_bins[:, : self.n_dims - 1])], dim=1)
             hidden, _ = self._run_blocks(tokens)  # (B, N, D)
         return self.q_head(hidden)
+
+    def taken_and_all_q_values(
+        self, obs: PyTorchObs, action_bins: th.Tensor, grad_all_bins: bool = False
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """Teacher forcing for training: Q of the dataset bins (B, N, H), and of every bin (B, N, H, K).
+
+        With ``bin_basis``, the dataset bins' Q-values come straight from the basis coefficients, so the
+        (B, N, H, K) tensor is built without gradients (it only gives targets) unless ``grad_all_bins``
+        (a conservative term over all bins needs them). Same values as ``forward``, a smaller backward.
+        """
+        if self.bin_basis is None or grad_all_bins:
+            q_values = self(obs, action_bins)  # (B, N, H, K)
+            index = action_bins[:, :, None, None].expand(-1, -1, self.n_q_heads, 1)
+            return q_values.gather(dim=3, index=index).squeeze(3), q_values
+        with autocast(self.bf16(), self.position_embedding.device):
+            tokens = th.cat([self.state_token(obs), self.action_tokens(action_bins[:, : self.n_dims - 1])], dim=1)
+            hidden, _ = self._run_blocks(tokens)  # (B, N, D)
+        hidden = self.ln_final(hidden.float())
+        coefficients = self.advantage_head(hidden).unflatten(-1, (self.n_q_heads, -1))  # (B, N, H, M)
+        basis = self.basis  # (M, K); dueling: Q = V + A - mean(A) = V + c . (basis - its mean over bins)
+        values = None if self.value_head is None else self.value_head(hidden)  # (B, N, H)
+        if values is not None:
+            basis = basis - basis.mean(dim=1, keepdim=True)
+        q_taken = (coefficients * basis.T[action_bins].unsqueeze(2)).sum(dim=-1)  # (B, N, H)
+        with th.no_grad():
+            q_values = coefficients @ basis  # (B, N, H, K)
+            if values is not None:
+                q_values += values.unsqueeze(-1)
+        return (q_taken if values is None else q_taken + values), q_values
 
     def first_dim_q_values(self, obs: PyTorchObs) -> th.Tensor:
         """Q-values of dimension 1 only, (B, H, K): position 0 sees only the state token."""

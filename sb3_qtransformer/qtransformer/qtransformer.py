@@ -309,7 +309,10 @@ class QTransformer(OffPolicyAlgorithm):
             discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
             action_bins = actions_to_bins(replay_data.actions.flatten(1), self.n_bins)  # (B, N)
 
-            q_values = self.q_net(replay_data.observations, action_bins)  # (B, N, H, K)
+            conservative = self.eta > 0 and self.regularizer != "none"  # a term over all bins, with gradients
+            q_taken, q_values = self.q_net.taken_and_all_q_values(
+                replay_data.observations, action_bins, grad_all_bins=conservative
+            )  # (B, N, H), (B, N, H, K)
             targets = self.compute_targets(
                 replay_data.observations,
                 action_bins,
@@ -323,15 +326,16 @@ class QTransformer(OffPolicyAlgorithm):
                 # Q(s, a^{1:i}) >= Q(s, a) >= the return the data obtained (Q-Transformer's lower bound)
                 targets = targets.maximum(replay_data.mc_returns * self.reward_scale)
 
-            index = action_bins[:, :, None, None].expand(-1, -1, q_values.shape[2], 1)
-            q_taken = q_values.gather(dim=3, index=index).squeeze(3)  # (B, N, H)
             targets = targets.unsqueeze(2).expand_as(q_taken)
             if self.td_loss == "huber":
                 td_loss = F.smooth_l1_loss(q_taken, targets)
             else:
                 td_loss = F.mse_loss(q_taken, targets)  # eq. 6, averaged over dimensions
-            conservative_loss = self.conservative_loss(q_values, action_bins, q_taken)
-            loss = td_loss + self.eta * conservative_loss  # eq. 8
+            loss = td_loss
+            if conservative:
+                conservative_loss = self.conservative_loss(q_values, action_bins, q_taken)
+                loss = td_loss + self.eta * conservative_loss  # eq. 8
+                conservative_losses.append(conservative_loss.detach())
 
             self.policy.optimizer.zero_grad()
             loss.backward()
@@ -345,13 +349,13 @@ class QTransformer(OffPolicyAlgorithm):
 
             losses.append(loss.detach())
             td_losses.append(td_loss.detach())
-            conservative_losses.append(conservative_loss.detach())
             q_means.append(q_taken.detach().mean())
 
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/loss", th.stack(losses).mean().item())
         self.logger.record("train/td_loss", th.stack(td_losses).mean().item())
-        self.logger.record("train/conservative_loss", th.stack(conservative_losses).mean().item())
+        if conservative_losses:  # not computed when it is not in the loss (eta = 0 or no regularizer)
+            self.logger.record("train/conservative_loss", th.stack(conservative_losses).mean().item())
         self.logger.record("train/q_mean", th.stack(q_means).mean().item())
 
     # --- acting (eq. 1) ---------------------------------------------------------------------------
