@@ -14,6 +14,7 @@ protocol's x-axis does, QTransformer takes the protocol's hyperparameters and SA
 """
 
 import argparse
+import json
 import time
 from pathlib import Path
 
@@ -30,7 +31,15 @@ ALGOS = {"qtransformer": QTransformer, "sac": SAC}
 
 
 def run(
-    algo: str, task: str, steps: int, seed: int, eval_freq: int, eval_episodes: int, out_dir: Path, protocol: Protocol
+    algo: str,
+    task: str,
+    steps: int,
+    seed: int,
+    eval_freq: int,
+    eval_episodes: int,
+    out_dir: Path,
+    protocol: Protocol,
+    qt_kwargs: dict,
 ) -> None:
     env = make_agents(task, 1, seed=seed, env_kwargs=protocol.env_kwargs())
     eval_env = make_agents(task, 1, seed=10_000 + seed, env_kwargs=protocol.env_kwargs())
@@ -45,8 +54,8 @@ def run(
         log_path=None,
     )
     kwargs = {"batch_size": 256, "train_freq": 1, "gradient_steps": 1}
-    if algo == "qtransformer" and protocol.name != "default":
-        kwargs = protocol.algo_kwargs(1)
+    if algo == "qtransformer":
+        kwargs = {**(protocol.algo_kwargs(1) if protocol.name != "default" else kwargs), **qt_kwargs}
     model = ALGOS[algo]("MlpPolicy", env, seed=seed, **kwargs)
     start = time.perf_counter()
     model.learn(protocol.sb3_timesteps(steps, 1), callback=callback)
@@ -102,6 +111,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--algos", nargs="+", default=list(ALGOS), choices=list(ALGOS))
     parser.add_argument("--protocol", default="default", choices=list(PROTOCOLS))
+    parser.add_argument("--qt-kwargs", type=json.loads, default={}, help="QTransformer kwargs on top, as JSON")
     parser.add_argument("--eval-freq", type=int, default=5_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)
@@ -115,9 +125,10 @@ def main() -> None:
     th.set_num_threads(args.threads)
     protocol = get_protocol(args.protocol)
     args.out.mkdir(parents=True, exist_ok=True)
+    evaluation = (args.eval_freq, args.eval_episodes, args.out, protocol, args.qt_kwargs)
     for seed in args.seeds:
         for algo in args.algos:
-            run(algo, args.task, args.steps, seed, args.eval_freq, args.eval_episodes, args.out, protocol)
+            run(algo, args.task, args.steps, seed, *evaluation)
     summarize(args.out, args.task, args.figure)
 
 

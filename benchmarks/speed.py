@@ -7,8 +7,9 @@
   and this machine's fp32 matmul peak measured with the same number of threads.
 - ``predict`` latency (deterministic) at batch 1 and at a batch of n agents, median over calls.
 - Update time at batch 256 / 512 / 2048 for the default and the paper's network (``--protocol paper``
-  kwargs), fp32 vs bf16 autocast, against the old path (fp32, within-step maxima from a forward
-  pass of the target network), with this machine's fp32 and bf16 matmul peaks.
+  kwargs), fp32 vs bf16 autocast, against the update as it was when issue 9 was filed (fp32, one
+  output per bin, within-step maxima from a forward pass of the target network) and the old path
+  (the same with the smooth-bin basis), with this machine's fp32 and bf16 matmul peaks.
 
     python benchmarks/speed.py --threads 1
 """
@@ -62,7 +63,8 @@ def time_train(model, n: int = 50) -> float:
     return (time.perf_counter() - start) / n
 
 
-UPDATE_PATHS = {  # name: (QTransformer kwargs, policy kwargs)
+UPDATE_PATHS = {  # name: (QTransformer kwargs, policy kwargs); the first is the baseline of the ratios
+    "issue-9 (per-bin, target maxima)": ({"same_step_target": "target"}, {"precision": "fp32", "bin_basis": None}),
     "old (fp32, target-net maxima)": ({"same_step_target": "target"}, {"precision": "fp32"}),
     "fp32": ({}, {"precision": "fp32"}),
     "bf16": ({}, {"precision": "bf16"}),
@@ -70,10 +72,10 @@ UPDATE_PATHS = {  # name: (QTransformer kwargs, policy kwargs)
 
 
 def update_table(batches: tuple[int, ...] = (256, 512, 2048)) -> None:
-    """ms per update and its ratio to the old path, for the default and the paper's network."""
+    """ms per update and its ratio to the first path (issue 9's baseline), for the default and the paper's network."""
     env = make_agents("door-unlock-v3", 1, seed=0)
     for network, base in (("default", {}), ("paper", get_protocol("paper").algo_kwargs(1))):
-        print(f"\n## update time, {network} network (ms per update; speed-up vs old path)")
+        print(f"\n## update time, {network} network (ms per update; speed-up vs {next(iter(UPDATE_PATHS))})")
         print("batch  " + "  ".join(f"{name:>30s}" for name in UPDATE_PATHS))
         times: dict[str, dict[int, float]] = {}
         for name, (algo_kwargs, policy_kwargs) in UPDATE_PATHS.items():
