@@ -2,7 +2,7 @@
 # (sb3_qtransformer.protocols.PROTOCOLS["paper"]): `protocol: paper` sets up the env (200 raw steps an
 # episode, action repeat 2, last-step success), counts n_timesteps in raw env steps of ONE agent, and puts
 # the paper's hyperparameters under the ones listed here (batch_size and learning_starts are per agent; the
-# learning rate is divided by n_envs). Use: -conf hyperparams/qtransformer_paper.yml [-params n_envs:4]
+# learning rate is not divided by n_envs, unlike the seed code's: see protocols.py). Use: -conf hyperparams/qtransformer_paper.yml [-params n_envs:4]
 #
 #   python -m sb3_qtransformer.train --algo qtransformer --env MetaWorld/door-unlock-v3 \
 #       --gym-packages sb3_qtransformer.envs -conf hyperparams/qtransformer_paper.yml

@@ -5,14 +5,18 @@
 - ``paper``: what the paper's seed code ran (``../shared/DESIGN.md``, "The paper's protocol"):
   200 raw steps an episode with action repeat 2 (100 decisions, reward summed over the repeat and
   scaled by 0.5), success = the last step's, budgets and the x-axis in raw env steps of one agent,
-  one gradient step per decision of each agent on a batch of 512 per agent, the base LR divided by
-  the number of agents, and its network and training settings.
+  one gradient step per decision of each agent on a batch of 512 per agent, and its network and
+  training settings. The seed code also divides the base LR by the number of agents; this protocol
+  does not (``lr_divided_by_agents=False``): with a fresh batch per gradient step the division kept
+  4 agents at success 0.0 to 150k (2 seeds), where the undivided LR reached 0.9 at 100k
+  (``docs/results.md``). ``--hyperparams learning_rate=...`` sets any other base LR.
 - ``paper-small``: the ``paper`` protocol with QTransformer's small default network (width 64, one
   layer, two heads, no dropout) and a batch of 256 per agent: the variant that fits a CPU.
 
-Where the seed code reuses one batch for a whole round of 100 updates and syncs agents only after
-whole episodes, the ``paper`` protocol draws a fresh batch for every gradient step and lets every
-agent act with the newest weights (SB3's loop): both are improvements, not replications.
+Where the seed code reuses one batch for a whole round of 100 updates, syncs agents only after
+whole episodes and divides the LR by n, the ``paper`` protocol draws a fresh batch for every gradient
+step, lets every agent act with the newest weights (SB3's loop) and keeps the base LR: all three are
+improvements, not replications.
 """
 
 import dataclasses
@@ -99,7 +103,7 @@ PAPER = Protocol(
     per_agent_budget=True,
     batch_size_per_agent=512,
     learning_starts_per_agent=2000,
-    lr_divided_by_agents=True,
+    lr_divided_by_agents=False,  # the seed code's True: measured to stall 4 agents (module docstring)
     hyperparams={
         "learning_rate": 3e-4,
         "gamma": 0.98,

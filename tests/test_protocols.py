@@ -1,5 +1,7 @@
 """The paper's protocol: episode length, action repeat, last-step success, step counting, batch and LR."""
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pandas as pd
@@ -65,12 +67,16 @@ def test_paper_budget_batch_and_lr_per_agent_count(n_agents):
     kwargs = PAPER.algo_kwargs(n_agents)
     assert kwargs["batch_size"] == 512 * n_agents
     assert kwargs["learning_starts"] == 2000 * n_agents
-    assert kwargs["learning_rate"] == pytest.approx(3e-4 / n_agents)
+    assert kwargs["learning_rate"] == pytest.approx(3e-4)  # not divided by n (the seed code's choice)
     assert kwargs["train_freq"] == 1 and kwargs["gradient_steps"] == 1  # one update per decision of each agent
     # user hyperparameters go on top, and per-agent quantities stay per agent
     kwargs = PAPER.algo_kwargs(n_agents, {"batch_size": 64, "learning_rate": 1e-3, "gamma": 0.9})
     assert kwargs["batch_size"] == 64 * n_agents and kwargs["gamma"] == 0.9
-    assert kwargs["learning_rate"] == pytest.approx(1e-3 / n_agents)
+    assert kwargs["learning_rate"] == pytest.approx(1e-3)
+    # the seed code's division by n, as a protocol option
+    divided = dataclasses.replace(PAPER, lr_divided_by_agents=True)
+    assert divided.algo_kwargs(n_agents)["learning_rate"] == pytest.approx(3e-4 / n_agents)
+    assert divided.algo_kwargs(n_agents, {"learning_rate": 1e-3})["learning_rate"] == pytest.approx(1e-3 / n_agents)
 
 
 def test_default_protocol_changes_nothing():
