@@ -15,14 +15,18 @@ default: &metaworld
   buffer_size: 1000000
   learning_starts: 1000
   batch_size: 256
-  gamma: 0.99
+  gamma: 0.98
+  n_steps: 3
   tau: 0.005
+  target_update_interval: 10
   train_freq: 1
   gradient_steps: 1
   exploration_fraction: 0.1
   exploration_final_eps: 0.05
+  td_loss: huber
   regularizer: cql
-  eta: 0.1
+  eta: 0.0
+  max_grad_norm: 20.0
   policy_kwargs: "dict(n_bins=256, d_model=64, n_layers=1, n_heads=2, n_q_heads=2)"
 
 MetaWorld/door-unlock-v3:
@@ -62,5 +66,5 @@ Pendulum-v1:
   policy_kwargs: "dict(n_bins=64)"
 
 # The paper's own setup (200-step episodes with action repeat 2, last-step success, n_timesteps in raw
-# env steps of one agent, batch 512 x n_envs, LR / n_envs, its network): hyperparams/qtransformer_paper.yml,
+# env steps of one agent, batch 512 x n_envs, its network): hyperparams/qtransformer_paper.yml,
 # used with `-conf hyperparams/qtransformer_paper.yml`; its `protocol: paper` key switches it on.

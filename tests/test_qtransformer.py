@@ -112,7 +112,7 @@ def test_nan_reward_is_named():
 @pytest.mark.parametrize("td_loss", ["mse", "huber"])
 @pytest.mark.parametrize("regularizer", ["cql", "min_value", "none"])
 def test_logger_keys(td_loss, regularizer, tmp_path):
-    model = make_model(td_loss=td_loss, regularizer=regularizer)
+    model = make_model(td_loss=td_loss, regularizer=regularizer, eta=0.1)
     model.set_logger(configure(str(tmp_path), ["csv"]))
     model.learn(120, log_interval=1)
     keys = set(model.logger.name_to_value)

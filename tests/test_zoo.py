@@ -183,5 +183,5 @@ def test_zoo_paper_protocol_config(tmp_path):
     # 400 raw env steps of each agent = 200 decisions each, 2 agents
     assert model.num_timesteps == 400 and model.n_envs == 2
     assert model.batch_size == 16 and model.learning_starts == 100 and model.gamma == 0.98
-    assert model.learning_rate == pytest.approx(3e-4 / 2) and model.reward_scale == 0.5
+    assert model.learning_rate == pytest.approx(3e-4) and model.reward_scale == 0.5  # the base LR for any n
     assert model.q_net.n_bins == 16 and model.policy.optimizer.defaults["eps"] == 1e-5

@@ -94,7 +94,7 @@ class QTransformer(OffPolicyAlgorithm):
     :param td_loss: "mse" (eq. 6) or "huber"
     :param regularizer: conservative term: "cql" (eq. 7, logsumexp over bins minus the dataset bin),
         "min_value" (Q-Transformer's original: push non-dataset bins towards ``min_q_value``) or "none"
-    :param eta: weight of the conservative term (eq. 8)
+    :param eta: weight of the conservative term (eq. 8); 0 (the default, as the paper's code online) skips it
     :param min_q_value: value the "min_value" regulariser pushes towards (the lowest return)
     :param max_grad_norm: maximum gradient norm (``None``: no clipping)
     :param same_step_target: network giving the within-step maxima of eq. 9 (dimension i < N):
@@ -127,23 +127,23 @@ class QTransformer(OffPolicyAlgorithm):
         learning_starts: int = 1000,
         batch_size: int = 256,
         tau: float = 0.005,
-        gamma: float = 0.99,
+        gamma: float = 0.98,
         train_freq: int | tuple[int, str] = 1,
         gradient_steps: int = 1,
         action_noise: ActionNoise | None = None,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         optimize_memory_usage: bool = False,
-        n_steps: int = 1,
-        target_update_interval: int = 1,
+        n_steps: int = 3,
+        target_update_interval: int = 10,
         exploration_fraction: float = 0.1,
         exploration_initial_eps: float = 1.0,
         exploration_final_eps: float = 0.05,
-        td_loss: str = "mse",
+        td_loss: str = "huber",
         regularizer: str = "cql",
-        eta: float = 0.1,
+        eta: float = 0.0,
         min_q_value: float = 0.0,
-        max_grad_norm: float | None = 10.0,
+        max_grad_norm: float | None = 20.0,
         same_step_target: str = "online",
         reward_scale: float = 1.0,
         mc_return_bound: bool = False,
