@@ -250,10 +250,14 @@ class QTransformerNetwork(BasePolicy):
         :param action_bins: bins of the taken actions (B, N); the last one is not an input
         :return: Q-values (B, N, H, K)
         """
+        return self.q_head(self._teacher_forced_hidden(obs, action_bins))
+
+    def _teacher_forced_hidden(self, obs: PyTorchObs, action_bins: th.Tensor) -> th.Tensor:
+        """(B, N, D): the blocks' output over [state token, tokens of the dataset's dims 1..N-1]."""
         with autocast(self.bf16(), self.position_embedding.device):
             tokens = th.cat([self.state_token(obs), self.action_tokens(action_bins[:, : self.n_dims - 1])], dim=1)
-            hidden, _ = self._run_blocks(tokens)  # (B, N, D)
-        return self.q_head(hidden)
+            hidden, _ = self._run_blocks(tokens)
+        return hidden
 
     def taken_and_all_q_values(
         self, obs: PyTorchObs, action_bins: th.Tensor, grad_all_bins: bool = False
@@ -268,10 +272,7 @@ class QTransformerNetwork(BasePolicy):
             q_values = self(obs, action_bins)  # (B, N, H, K)
             index = action_bins[:, :, None, None].expand(-1, -1, self.n_q_heads, 1)
             return q_values.gather(dim=3, index=index).squeeze(3), q_values
-        with autocast(self.bf16(), self.position_embedding.device):
-            tokens = th.cat([self.state_token(obs), self.action_tokens(action_bins[:, : self.n_dims - 1])], dim=1)
-            hidden, _ = self._run_blocks(tokens)  # (B, N, D)
-        hidden = self.ln_final(hidden.float())
+        hidden = self.ln_final(self._teacher_forced_hidden(obs, action_bins).float())  # (B, N, D)
         coefficients = self.advantage_head(hidden).unflatten(-1, (self.n_q_heads, -1))  # (B, N, H, M)
         basis = self.basis  # (M, K); dueling: Q = V + A - mean(A) = V + c . (basis - its mean over bins)
         values = None if self.value_head is None else self.value_head(hidden)  # (B, N, H)

@@ -303,13 +303,13 @@ class QTransformer(OffPolicyAlgorithm):
         self._update_learning_rate(self.policy.optimizer)
 
         losses, td_losses, conservative_losses, q_means = [], [], [], []
+        conservative = self.eta > 0 and self.regularizer != "none"  # a term over all bins, with gradients
         for _ in range(gradient_steps):
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             # For n-step replay, the discount is gamma**n (when no early termination)
             discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
             action_bins = actions_to_bins(replay_data.actions.flatten(1), self.n_bins)  # (B, N)
 
-            conservative = self.eta > 0 and self.regularizer != "none"  # a term over all bins, with gradients
             q_taken, q_values = self.q_net.taken_and_all_q_values(
                 replay_data.observations, action_bins, grad_all_bins=conservative
             )  # (B, N, H), (B, N, H, K)
