@@ -4,7 +4,8 @@ greedy action's spread over bins, next to a short deterministic evaluation.
 Every ``--every`` env steps it prints: eval reward and success (``--episodes`` episodes), ``train/q_mean``
 and ``train/td_loss``, the mean reward the agent collected so far and over the last ``--every`` steps,
 and how many distinct greedy bins each action dimension takes over the last 500 visited states
-(1 everywhere = the greedy policy ignores the state).
+(1 everywhere = the greedy policy ignores the state), the fraction of those greedy bins at either end of
+the range, and the greedy first-dimension Q-value there (against ``q_mean``, the dataset bins' Q).
 
     python benchmarks/diagnose.py --task reach-v3 --steps 20000 --seed 0 --name default
     python benchmarks/diagnose.py --task reach-v3 --steps 20000 --kwargs '{"same_step_target": "target"}'
@@ -48,11 +49,15 @@ class Diagnostics(BaseCallback):
         recent = th.as_tensor(buffer.observations[max(0, self.num_timesteps - 500) : self.num_timesteps, 0]).float()
         bins = self.model.q_net.greedy_bins(recent)
         spread = [len(np.unique(bins[:, dim].numpy())) for dim in range(bins.shape[1])]
+        edge = ((bins == 0) | (bins == self.model.n_bins - 1)).float().mean(dim=0)  # saturated greedy dims
+        with th.no_grad():
+            q_greedy = self.model.q_net.first_dim_q_values(recent).amin(dim=1).amax(dim=1).mean()
         print(
             f"{self.name} t={self.num_timesteps} eval_reward={reward:.0f} success={np.mean(successes):.2f} "
             f"q_mean={logged.get('train/q_mean', 0.0):.1f} td_loss={logged.get('train/td_loss', 0.0):.2f} "
             f"reward_so_far={seen.mean():.2f} recent_reward={seen[-self.every :].mean():.2f} "
-            f"greedy_bins_per_dim={spread} {time.perf_counter() - self.start:.0f}s",
+            f"greedy_bins_per_dim={spread} greedy_at_edge={[round(float(e), 2) for e in edge]} "
+            f"q_greedy_dim1={float(q_greedy):.1f} {time.perf_counter() - self.start:.0f}s",
             flush=True,
         )
         return True
