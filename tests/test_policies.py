@@ -98,6 +98,12 @@ def test_compiled_decode_equals_eager_and_survives_save(tmp_path):
     with th.inference_mode():
         eager = compiled.q_net._greedy_bins(obs)
     assert th.equal(compiled.q_net.greedy_bins(obs), eager)
+    with th.no_grad():  # an optimizer step changes the weights in place: the compiled graph must see it
+        for parameter in compiled.q_net.parameters():
+            parameter.add_(th.randn_like(parameter))
+    with th.inference_mode():
+        updated = compiled.q_net._greedy_bins(obs)
+    assert not th.equal(updated, eager) and th.equal(compiled.q_net.greedy_bins(obs), updated)
     compiled.save(tmp_path / "m.zip")
     assert QTransformer.load(tmp_path / "m.zip").q_net.compile_decode
 
