@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch as th
 from stable_baselines3.common.logger import configure
+from stable_baselines3.common.noise import NormalActionNoise
 
 from sb3_qtransformer import QTransformer
 from tests.conftest import SMALL, ContextualProduct
@@ -78,11 +79,23 @@ def test_conservative_terms():
         ({"regularizer": "cqll"}, ValueError, "min_value"),
         ({"policy_kwargs": {"n_bins": 1}}, ValueError, "n_bins"),
         ({"eta": -1.0}, ValueError, "eta"),
+        ({"action_noise": -0.1}, ValueError, "action_noise"),
     ],
 )
 def test_bad_arguments(kwargs, error, match):
     with pytest.raises(error, match=match):
         QTransformer("MlpPolicy", "Pendulum-v1", **kwargs)
+
+
+def test_action_noise_sigma():
+    """A float action_noise is Gaussian noise of that sigma on each dimension, 0 is none."""
+    env = ContextualProduct()
+    noise = QTransformer("MlpPolicy", env, action_noise=0.2).action_noise
+    assert isinstance(noise, NormalActionNoise)
+    samples = np.stack([noise() for _ in range(2000)])
+    assert samples.shape == (2000, *env.action_space.shape)
+    assert samples.std(axis=0) == pytest.approx([0.2, 0.2], rel=0.1)
+    assert QTransformer("MlpPolicy", env, action_noise=0.0).action_noise is None
 
 
 def test_discrete_action_space_is_refused():

@@ -9,7 +9,7 @@ import torch as th
 import torch.nn.functional as F
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.noise import ActionNoise, NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
@@ -82,7 +82,8 @@ class QTransformer(OffPolicyAlgorithm):
     :param train_freq: update the model every ``train_freq`` steps, or a tuple like ``(5, "step")``
     :param gradient_steps: gradient steps after each rollout (-1: as many as env steps)
     :param action_noise: noise added to the (epsilon-greedy) action in [-1, 1] at every step, as in SB3's
-        TD3 (``NormalActionNoise``): local exploration around the greedy action; the buffer keeps its bin
+        TD3: local exploration around the greedy action; the buffer keeps its bin. A float ``sigma`` is
+        ``NormalActionNoise`` with that standard deviation on every dimension (0: none)
     :param replay_buffer_class: replay buffer class (``None``: chosen automatically)
     :param replay_buffer_kwargs: keyword arguments of the replay buffer
     :param optimize_memory_usage: memory efficient replay buffer
@@ -130,7 +131,7 @@ class QTransformer(OffPolicyAlgorithm):
         gamma: float = 0.98,
         train_freq: int | tuple[int, str] = 1,
         gradient_steps: int = 1,
-        action_noise: ActionNoise | None = None,
+        action_noise: ActionNoise | float | None = None,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         optimize_memory_usage: bool = False,
@@ -165,6 +166,8 @@ class QTransformer(OffPolicyAlgorithm):
             raise ValueError(f"reward_scale must be > 0, got {reward_scale}")
         if eta < 0:
             raise ValueError(f"eta must be >= 0, got {eta}")
+        if isinstance(action_noise, (int, float)) and not action_noise >= 0:
+            raise ValueError(f"action_noise as a float is a standard deviation and must be >= 0, got {action_noise}")
         if target_update_interval < 1:
             raise ValueError(f"target_update_interval must be >= 1, got {target_update_interval}")
         if not isinstance(env, str) and env is not None:
@@ -238,6 +241,9 @@ class QTransformer(OffPolicyAlgorithm):
             warnings.filterwarnings("ignore", message="`n_steps=.*` is ignored because a custom")
             super()._setup_model()
         self._create_aliases()
+        if isinstance(self.action_noise, (int, float)):  # a sigma: Gaussian noise on every dimension
+            sigma, shape = float(self.action_noise), self.action_space.shape
+            self.action_noise = NormalActionNoise(np.zeros(shape), np.full(shape, sigma)) if sigma > 0 else None
         self.exploration_schedule = LinearSchedule(
             self.exploration_initial_eps, self.exploration_final_eps, self.exploration_fraction
         )
