@@ -370,7 +370,7 @@ class QTransformerPolicy(BasePolicy):
     :param precision: "auto" (bf16 autocast for the transformer where the hardware runs it fast: AMX or
         AVX512-BF16 CPUs, CUDA GPUs with bf16), "bf16", or "fp32" (off)
     :param compile_decode: ``torch.compile`` the greedy decode (``predict``): about 3.5x faster at batch 1
-        on CPU once compiled (1.6x SAC's latency, see docs/benchmarks.md), after a compile of 7-20 s per batch size
+        on CPU once compiled (1.6x SAC's latency, see docs/benchmarks.md), after a compile of 7-17 s per batch size
     :param features_extractor_class: SB3 features extractor class
     :param features_extractor_kwargs: its keyword arguments
     :param normalize_images: as in SB3
