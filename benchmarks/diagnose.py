@@ -52,12 +52,15 @@ class Diagnostics(BaseCallback):
         edge = ((bins == 0) | (bins == self.model.n_bins - 1)).float().mean(dim=0)  # saturated greedy dims
         with th.no_grad():
             q_greedy = self.model.q_net.first_dim_q_values(recent).amin(dim=1).amax(dim=1).mean()
+        soft = ""  # backup="soft": its alpha and the policy's entropy per dimension (nats)
+        if "train/ent_coef" in logged:
+            soft = f"alpha={logged['train/ent_coef']:.3g} entropy={logged['train/entropy']:.2f} "
         print(
             f"{self.name} t={self.num_timesteps} eval_reward={reward:.0f} success={np.mean(successes):.2f} "
             f"q_mean={logged.get('train/q_mean', 0.0):.1f} td_loss={logged.get('train/td_loss', 0.0):.2f} "
             f"reward_so_far={seen.mean():.2f} recent_reward={seen[-self.every :].mean():.2f} "
             f"greedy_bins_per_dim={spread} greedy_at_edge={[round(float(e), 2) for e in edge]} "
-            f"q_greedy_dim1={float(q_greedy):.1f} {time.perf_counter() - self.start:.0f}s",
+            f"q_greedy_dim1={float(q_greedy):.1f} {soft}{time.perf_counter() - self.start:.0f}s",
             flush=True,
         )
         return True

@@ -63,15 +63,16 @@ def test_q_values_depend_only_on_previous_dims():
     assert th.allclose(q_net.first_dim_q_values(obs), q[:, 0], atol=1e-6)
 
 
-@pytest.mark.parametrize("dueling", [False, True])
+@pytest.mark.parametrize(("dueling", "advantage_scale"), [(False, 1.0), (True, 1.0), (True, 0.1)])
 @pytest.mark.parametrize("bin_basis", [32, None])
-def test_training_q_values_equal_forward_with_same_gradients(bin_basis, dueling):
+def test_training_q_values_equal_forward_with_same_gradients(bin_basis, dueling, advantage_scale):
     space = gym.spaces.Box(-1, 1, (4,), np.float32)
 
     class Env(gym.Env):
         observation_space, action_space = gym.spaces.Box(-1, 1, (6,), np.float32), space
 
-    policy_kwargs = {"bin_basis": bin_basis, "dueling": dueling, "precision": "fp32"}
+    policy_kwargs = {"bin_basis": bin_basis, "dueling": dueling, "advantage_scale": advantage_scale}
+    policy_kwargs["precision"] = "fp32"
     q_net = QTransformer("MlpPolicy", Env(), policy_kwargs=policy_kwargs, seed=1).q_net
     obs, bins = th.randn(16, 6), th.randint(0, 256, (16, 4))
     reference = q_net(obs, bins)  # (B, N, H, K)

@@ -78,6 +78,7 @@ def test_conservative_terms():
         ({"td_loss": "l1"}, ValueError, "mse"),
         ({"regularizer": "cqll"}, ValueError, "min_value"),
         ({"policy_kwargs": {"n_bins": 1}}, ValueError, "n_bins"),
+        ({"policy_kwargs": {"dueling": True, "advantage_scale": 0.0}}, ValueError, "advantage_scale"),
         ({"eta": -1.0}, ValueError, "eta"),
         ({"action_noise": -0.1}, ValueError, "action_noise"),
     ],
@@ -214,3 +215,87 @@ def test_solves_contextual_task_with_default_256_bins():
         obs = th.tensor([[1.0], [1.0]])
         q = model.q_net(obs, th.tensor([[255, 0], [0, 0]]))[:, 1].amin(dim=1)  # (2, K)
     assert q[0].argmax().item() >= 128 > q[1].argmax().item()
+
+
+# --- the soft backup (soft Q-learning over bins) ---------------------------------------------------
+def soft_model(**kwargs):
+    return make_model(backup="soft", exploration_initial_eps=0.0, exploration_final_eps=0.0, **kwargs)
+
+
+def test_soft_targets_match_hand_computed_example():
+    model = soft_model(gamma=0.9)
+    same_state = th.tensor([[[[0.0, 0.0], [0.0, 0.0]], [[1.0, 3.0], [2.0, 5.0]]]])  # (B=1, N=2, H=2, K=2)
+    next_state = th.tensor([[[0.0, 2.0], [1.0, 4.0]]])  # (B=1, H=2, K=2)
+    model.q_net_target = TableQ(same_state, next_state)
+    alpha = th.tensor(0.5)
+    args = (None, th.zeros(1, 2, dtype=th.long), None, th.ones(1, 1), th.zeros(1, 1), 0.9)
+    targets = model.compute_targets(*args, temperature=alpha)
+    # dim 1: 0.5 * log(exp(1 / 0.5) + exp(3 / 0.5)) over min([1, 3], [2, 5]) = [1, 3]
+    # dim 2: 1 + 0.9 * 0.5 * log(exp(0 / 0.5) + exp(2 / 0.5)) over min([0, 2], [1, 4]) = [0, 2]
+    expected = [0.5 * np.log(np.exp(2.0) + np.exp(6.0)), 1.0 + 0.9 * 0.5 * np.log(1.0 + np.exp(4.0))]
+    assert targets[0].tolist() == pytest.approx(expected, rel=1e-5)
+    # as alpha vanishes the soft backup becomes eq. 9's max: [3, 1 + 0.9 * 2]
+    assert model.compute_targets(*args, temperature=th.tensor(1e-4))[0].tolist() == pytest.approx([3.0, 2.8])
+
+
+def test_soft_actions_are_sampled_from_the_softmax():
+    """Non-deterministic actions follow softmax(Q / alpha): alpha -> 0 is greedy, a huge alpha uniform."""
+    obs = np.ones((256, 1), np.float32)
+    greedy = soft_model(ent_coef=1e-9).predict(obs, deterministic=True)[0]
+    assert len(np.unique(greedy, axis=0)) == 1
+    cold = soft_model(ent_coef=1e-9)
+    assert np.array_equal(cold.predict(obs)[0], cold.predict(obs, deterministic=True)[0])
+    hot = soft_model(ent_coef=1e9)
+    sampled = hot.predict(obs)[0]  # 16 bins per dimension, uniform: all of them show up in 256 draws
+    assert all(len(np.unique(sampled[:, dim])) == 16 for dim in range(2))
+    assert len(np.unique(hot.predict(obs, deterministic=True)[0], axis=0)) == 1
+
+
+@pytest.mark.parametrize(("target_entropy", "grows"), [(np.log(16) - 0.01, True), (0.05, False)])
+def test_learned_ent_coef_moves_towards_target_entropy(target_entropy, grows, tmp_path):
+    model = soft_model(target_entropy=target_entropy, ent_coef="auto_0.1")
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(300, log_interval=1)
+    alpha = model._alpha().item()
+    assert (alpha > 0.1) if grows else (alpha < 0.1)
+    header = (tmp_path / "progress.csv").read_text().splitlines()[0].split(",")
+    assert {"train/ent_coef", "train/entropy"} <= set(header)
+
+
+def test_soft_backup_save_and_load(tmp_path):
+    model = soft_model(ent_coef="auto_0.5")
+    model.learn(120)
+    model.save(tmp_path / "soft.zip")
+    loaded = QTransformer.load(tmp_path / "soft.zip")
+    assert loaded.backup == "soft"
+    assert loaded._alpha().item() == pytest.approx(model._alpha().item())
+    assert loaded.ent_coef_optimizer.param_groups[0]["params"][0] is loaded.log_ent_coef
+    fixed = soft_model(ent_coef=0.3)
+    fixed.save(tmp_path / "fixed.zip")
+    assert QTransformer.load(tmp_path / "fixed.zip")._alpha().item() == pytest.approx(0.3)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"backup": "hard"}, "soft"),
+        ({"backup": "soft", "ent_coef": -1.0}, "ent_coef"),
+        ({"backup": "soft", "ent_coef": "auto_x"}, "ent_coef"),
+        ({"backup": "soft", "ent_coef": "aut"}, "ent_coef"),
+        ({"backup": "soft", "target_entropy": "high"}, "target_entropy"),
+    ],
+)
+def test_bad_soft_arguments(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        QTransformer("MlpPolicy", "Pendulum-v1", **kwargs)
+
+
+def test_soft_backup_solves_contextual_task_with_256_bins():
+    """The soft backup's greedy policy still gets the sign of a2 from c and a1 (256 bins)."""
+    model = QTransformer(
+        "MlpPolicy", ContextualProduct(), backup="soft", learning_starts=200, exploration_final_eps=0.0, seed=0
+    )
+    model.learn(2000)
+    for context in (-1.0, 1.0):
+        action, _ = model.predict(np.array([context], np.float32), deterministic=True)
+        assert context * action[0] * action[1] > 0.5

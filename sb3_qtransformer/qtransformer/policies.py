@@ -137,6 +137,8 @@ class QTransformerNetwork(BasePolicy):
     :param state_net_arch: hidden sizes of the MLP from features to the state token
     :param n_q_heads: 1, or 2 for twin Q-heads (their minimum is used)
     :param dueling: dueling head, ``Q = V + A - mean(A)`` per dimension
+    :param advantage_scale: dueling only: ``Q = V + c (A - mean(A))``; c < 1 makes the part of Q that
+        ranks the bins move c times slower than V under Adam (small action gaps, as in short time steps)
     :param bin_basis: ``None``: one output and one input embedding per bin (Q-Transformer); M: M smooth
         basis functions per dimension, interpolated across the bins (``rbf_basis``) for both the Q-values
         and the action tokens, so neighbouring bins share what they learn
@@ -163,6 +165,7 @@ class QTransformerNetwork(BasePolicy):
         state_net_arch: list[int] | None = None,
         n_q_heads: int = 2,
         dueling: bool = False,
+        advantage_scale: float = 1.0,
         bin_basis: int | None = 32,
         precision: str = "auto",
         compile_decode: bool = False,
@@ -178,6 +181,7 @@ class QTransformerNetwork(BasePolicy):
         self.n_bins = n_bins
         self.n_q_heads = n_q_heads
         self.dueling = dueling
+        self.advantage_scale = float(advantage_scale)
         self.bin_basis = bin_basis if bin_basis is not None and bin_basis < n_bins else None
         state_net_arch = [256] if state_net_arch is None else state_net_arch
 
@@ -233,7 +237,7 @@ class QTransformerNetwork(BasePolicy):
         if self.value_head is None:
             return advantages
         values = self.value_head(hidden).unsqueeze(-1)  # (B, T, H, 1)
-        return values + advantages - advantages.mean(dim=-1, keepdim=True)
+        return values + self.advantage_scale * (advantages - advantages.mean(dim=-1, keepdim=True))
 
     def _run_blocks(self, x: th.Tensor, kv_caches: KVCache | None = None) -> tuple[th.Tensor, KVCache]:
         new_caches = []
@@ -277,7 +281,7 @@ class QTransformerNetwork(BasePolicy):
         basis = self.basis  # (M, K); dueling: Q = V + A - mean(A) = V + c . (basis - its mean over bins)
         values = None if self.value_head is None else self.value_head(hidden)  # (B, N, H)
         if values is not None:
-            basis = basis - basis.mean(dim=1, keepdim=True)
+            basis = self.advantage_scale * (basis - basis.mean(dim=1, keepdim=True))
         q_taken = (coefficients * basis.T[action_bins].unsqueeze(2)).sum(dim=-1)  # (B, N, H)
         with th.no_grad():
             q_values = coefficients @ basis  # (B, N, H, K)
@@ -291,15 +295,17 @@ class QTransformerNetwork(BasePolicy):
             hidden, _ = self._run_blocks(self.state_token(obs))
         return self.q_head(hidden)[:, 0]
 
-    def greedy_bins(self, obs: PyTorchObs) -> th.Tensor:
+    def greedy_bins(self, obs: PyTorchObs, temperature: float | None = None) -> th.Tensor:
         """Autoregressive argmax (eq. 1), one dimension at a time with a KV cache.
 
-        :return: greedy bins (B, N)
+        :param temperature: ``None``: greedy. A float alpha: sample each dimension from
+            ``softmax(Q / alpha)`` given the bins sampled before it (soft Q-learning's policy)
+        :return: bins (B, N)
         """
         with th.inference_mode():
-            if self.compile_decode:
+            if self.compile_decode and temperature is None:
                 return self._decode_compiled(obs)
-            return self._greedy_bins(obs)
+            return self._greedy_bins(obs, temperature)
 
     def _decode_compiled(self, obs: PyTorchObs) -> th.Tensor:
         if self._compiled_decode is None:
@@ -315,7 +321,7 @@ class QTransformerNetwork(BasePolicy):
             self.compile_decode = False
             return self._greedy_bins(obs)
 
-    def _greedy_bins(self, obs: PyTorchObs) -> th.Tensor:
+    def _greedy_bins(self, obs: PyTorchObs, temperature: float | None = None) -> th.Tensor:
         batch = len(next(iter(obs.values()))) if isinstance(obs, dict) else len(obs)
         bf16 = self.bf16() and batch >= BF16_MIN_DECODE_BATCH  # one-token steps: casts cost more than they save
         device = self.position_embedding.device
@@ -327,6 +333,8 @@ class QTransformerNetwork(BasePolicy):
             with autocast(bf16, device):
                 hidden, kv_caches = self._run_blocks(tokens, kv_caches)
             q_values = self.q_head(hidden)[:, 0].amin(dim=1)  # (B, K), min over Q-heads
+            if temperature is not None:  # Gumbel-max: argmax(Q + alpha * Gumbel noise) ~ softmax(Q / alpha)
+                q_values = q_values - temperature * th.empty_like(q_values).exponential_().log()
             best = q_values.argmax(dim=1)  # (B,)
             chosen.append(best)
             if dim < self.n_dims - 1:
@@ -336,12 +344,17 @@ class QTransformerNetwork(BasePolicy):
     def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
         return bins_to_actions(self.greedy_bins(observation), self.n_bins)
 
+    def sample_actions(self, observation: PyTorchObs, temperature: float) -> th.Tensor:
+        """Actions in [-1, 1] sampled dimension by dimension from ``softmax(Q / temperature)``."""
+        return bins_to_actions(self.greedy_bins(observation, temperature), self.n_bins)
+
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.update(
             n_bins=self.n_bins,
             n_q_heads=self.n_q_heads,
             dueling=self.dueling,
+            advantage_scale=self.advantage_scale,
             bin_basis=self.bin_basis,
             precision=self.precision,
             compile_decode=self.compile_decode,
@@ -366,6 +379,8 @@ class QTransformerPolicy(BasePolicy):
     :param state_net_arch: hidden sizes of the state-token MLP
     :param n_q_heads: 1, or 2 for twin Q-heads
     :param dueling: use a dueling head
+    :param advantage_scale: dueling only: ``Q = V + c (A - mean(A))``, c > 0 (below 1 the bins' ranking
+        learns slower than V)
     :param bin_basis: ``None`` (a Q-value per bin) or the number of smooth basis functions per dimension
     :param precision: "auto" (bf16 autocast for the transformer where the hardware runs it fast: AMX or
         AVX512-BF16 CPUs, CUDA GPUs with bf16), "bf16", or "fp32" (off)
@@ -380,6 +395,7 @@ class QTransformerPolicy(BasePolicy):
 
     q_net: QTransformerNetwork
     q_net_target: QTransformerNetwork
+    sampling_temperature: float | None = None  # set by the algorithm for ``backup="soft"``
 
     def __init__(
         self,
@@ -395,6 +411,7 @@ class QTransformerPolicy(BasePolicy):
         state_net_arch: list[int] | None = None,
         n_q_heads: int = 2,
         dueling: bool = False,
+        advantage_scale: float = 1.0,
         bin_basis: int | None = 32,
         precision: str = "auto",
         compile_decode: bool = False,
@@ -408,6 +425,8 @@ class QTransformerPolicy(BasePolicy):
             raise ValueError(f"n_bins must be an integer >= 2, got {n_bins!r}")
         if bin_basis is not None and (int(bin_basis) != bin_basis or bin_basis < 2):
             raise ValueError(f"bin_basis must be None or an integer >= 2, got {bin_basis!r}")
+        if not advantage_scale > 0:
+            raise ValueError(f"advantage_scale must be > 0, got {advantage_scale!r}")
         if n_q_heads not in (1, 2):
             raise ValueError(f"n_q_heads must be 1 or 2 (twin Q-heads), got {n_q_heads!r}")
         super().__init__(
@@ -433,6 +452,7 @@ class QTransformerPolicy(BasePolicy):
             "state_net_arch": state_net_arch,
             "n_q_heads": n_q_heads,
             "dueling": dueling,
+            "advantage_scale": advantage_scale,
             "bin_basis": bin_basis,
             "precision": check_precision(precision),
             "compile_decode": bool(compile_decode),
@@ -458,7 +478,10 @@ class QTransformerPolicy(BasePolicy):
         return self._predict(obs, deterministic=deterministic)
 
     def _predict(self, obs: PyTorchObs, deterministic: bool = True) -> th.Tensor:
-        return self.q_net._predict(obs, deterministic=deterministic)
+        """Greedy actions, or with ``sampling_temperature`` set and ``deterministic=False`` sampled ones."""
+        if deterministic or self.sampling_temperature is None:
+            return self.q_net._predict(obs, deterministic=True)
+        return self.q_net.sample_actions(obs, self.sampling_temperature)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()

@@ -29,6 +29,7 @@ SelfQTransformer = TypeVar("SelfQTransformer", bound="QTransformer")
 TD_LOSSES = ("mse", "huber")
 SAME_STEP_TARGETS = ("online", "target")
 REGULARIZERS = ("cql", "min_value", "none")
+BACKUPS = ("max", "soft")
 
 
 def check_rewards(rewards: np.ndarray) -> None:
@@ -38,6 +39,26 @@ def check_rewards(rewards: np.ndarray) -> None:
             f"QTransformer: the environment returned a NaN or infinite reward ({rewards}); "
             "check the environment or reward wrapper (for example the noise parameters)"
         )
+
+
+def state_value(q_values: th.Tensor, temperature: th.Tensor | None = None) -> th.Tensor:
+    """Value of choosing the next bin: min over twin heads, then max over bins, or soft max.
+
+    :param q_values: (..., H, K)
+    :param temperature: ``None``: ``max_k Q`` (eq. 9). A scalar alpha: ``alpha * logsumexp_k(Q / alpha)``,
+        the value of the policy ``softmax(Q / alpha)`` with its entropy bonus (soft Q-learning)
+    :return: (...)
+    """
+    q_min = q_values.amin(dim=-2)  # (..., K)
+    if temperature is None:
+        return q_min.amax(dim=-1)
+    return temperature * th.logsumexp(q_min / temperature, dim=-1)
+
+
+def policy_entropy(q_values: th.Tensor, temperature: th.Tensor) -> th.Tensor:
+    """Mean entropy (nats) of ``softmax(min_h Q / alpha)`` over bins, for (..., H, K) Q-values."""
+    log_policy = F.log_softmax(q_values.amin(dim=-2) / temperature, dim=-1)  # (..., K)
+    return -(log_policy.exp() * log_policy).sum(dim=-1).mean()
 
 
 def bellman_targets(
@@ -104,6 +125,14 @@ class QTransformer(OffPolicyAlgorithm):
     :param reward_scale: factor on every reward in the targets (keeps Q-values in a range the network fits)
     :param mc_return_bound: clamp the targets from below by the discounted return the data obtained
         (Q-Transformer's Monte-Carlo lower bound; valid for non-negative rewards, such as MetaWorld's)
+    :param backup: "max" (eq. 9: the max over bins) or "soft" (soft Q-learning: ``alpha * logsumexp(Q / alpha)``
+        over bins for every dimension, which under the autoregressive factorisation is the soft value of the
+        whole action; non-deterministic actions are then sampled from ``softmax(Q / alpha)`` dimension by
+        dimension, on top of the epsilon-greedy exploration, which you may set to 0)
+    :param ent_coef: alpha of ``backup="soft"``: a float, or "auto" / "auto_0.1" to learn it (initial value
+        1 / 0.1) so that each dimension's policy keeps ``target_entropy``, as SAC does
+    :param target_entropy: entropy per action dimension, in nats, that a learned ``ent_coef`` aims at.
+        "auto": SAC's -1 nat per dimension as bins of width 2 / K hold it, ``log(K / 2) - 1``
     :param stats_window_size: window size of the rollout logging
     :param tensorboard_log: log location for tensorboard (``None``: no logging)
     :param policy_kwargs: policy keyword arguments (``n_bins``, ``d_model``, ``n_layers``, ...)
@@ -148,6 +177,9 @@ class QTransformer(OffPolicyAlgorithm):
         same_step_target: str = "online",
         reward_scale: float = 1.0,
         mc_return_bound: bool = False,
+        backup: str = "max",
+        ent_coef: str | float = "auto",
+        target_entropy: str | float = "auto",
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -162,6 +194,11 @@ class QTransformer(OffPolicyAlgorithm):
             raise ValueError(f"Unknown regularizer {regularizer!r}; choose one of {REGULARIZERS}")
         if same_step_target not in SAME_STEP_TARGETS:
             raise ValueError(f"Unknown same_step_target {same_step_target!r}; choose one of {SAME_STEP_TARGETS}")
+        if backup not in BACKUPS:
+            raise ValueError(f"Unknown backup {backup!r}; choose one of {BACKUPS}")
+        self._check_ent_coef(ent_coef)
+        if not (target_entropy == "auto" or isinstance(target_entropy, (int, float))):
+            raise ValueError(f"target_entropy must be 'auto' or a float (nats per dimension), got {target_entropy!r}")
         if not reward_scale > 0:
             raise ValueError(f"reward_scale must be > 0, got {reward_scale}")
         if eta < 0:
@@ -212,11 +249,30 @@ class QTransformer(OffPolicyAlgorithm):
         self.same_step_target = same_step_target
         self.reward_scale = reward_scale
         self.mc_return_bound = mc_return_bound
+        self.backup = backup
+        self.ent_coef = ent_coef
+        self.target_entropy = target_entropy
+        self.log_ent_coef: th.Tensor | None = None  # learned alpha (backup="soft", ent_coef="auto...")
+        self.ent_coef_tensor: th.Tensor | None = None  # fixed alpha
+        self.ent_coef_optimizer: th.optim.Adam | None = None
         # "epsilon" of the epsilon-greedy exploration
         self.exploration_rate = 0.0
 
         if _init_setup_model:
             self._setup_model()
+
+    @staticmethod
+    def _check_ent_coef(ent_coef: str | float) -> None:
+        if isinstance(ent_coef, str):
+            initial = ent_coef.split("_", 1)[1] if ent_coef.startswith("auto_") else ("1" if ent_coef == "auto" else "")
+            try:
+                valid = float(initial) > 0
+            except ValueError:
+                valid = False
+        else:
+            valid = isinstance(ent_coef, (int, float)) and ent_coef > 0
+        if not valid:
+            raise ValueError(f"ent_coef must be a float > 0, 'auto' or 'auto_<initial value > 0>', got {ent_coef!r}")
 
     @staticmethod
     def _check_action_space(action_space: spaces.Space | None) -> None:
@@ -247,6 +303,27 @@ class QTransformer(OffPolicyAlgorithm):
         self.exploration_schedule = LinearSchedule(
             self.exploration_initial_eps, self.exploration_final_eps, self.exploration_fraction
         )
+        if self.backup == "soft":
+            self._setup_ent_coef()
+
+    def _setup_ent_coef(self) -> None:
+        """alpha of the soft backup: a fixed tensor, or a learned log-alpha with its optimizer (as SB3's SAC)."""
+        if self.target_entropy == "auto":
+            self.target_entropy = float(np.log(self.n_bins / 2.0) - 1.0)
+        self.target_entropy = float(self.target_entropy)
+        if isinstance(self.ent_coef, str):  # "auto" or "auto_<initial>"
+            initial = float(self.ent_coef.split("_", 1)[1]) if "_" in self.ent_coef else 1.0
+            self.log_ent_coef = th.full((1,), np.log(initial), device=self.device).requires_grad_(True)
+            self.ent_coef_optimizer = th.optim.Adam([self.log_ent_coef], lr=self.lr_schedule(1))
+        else:
+            self.ent_coef_tensor = th.tensor(float(self.ent_coef), device=self.device)
+
+    def _alpha(self) -> th.Tensor:
+        """Current alpha of the soft backup (a detached scalar tensor)."""
+        if self.log_ent_coef is not None:
+            return self.log_ent_coef.detach().exp().squeeze()
+        assert self.ent_coef_tensor is not None
+        return self.ent_coef_tensor
 
     def _create_aliases(self) -> None:
         self.q_net = self.policy.q_net
@@ -268,21 +345,23 @@ class QTransformer(OffPolicyAlgorithm):
         dones: th.Tensor,
         discounts: th.Tensor | float,
         same_step_q: th.Tensor | None = None,
+        temperature: th.Tensor | None = None,
     ) -> th.Tensor:
         """Targets of eq. 9, min over twin Q-heads, shape (B, N).
 
         The next state's value always comes from the target network. The within-step maxima (i < N) come
         from ``same_step_q`` (B, N, H, K) when given (the online network's detached Q-values, see
-        ``same_step_target``), else from the target network too.
+        ``same_step_target``), else from the target network too. With ``temperature`` (alpha), every max
+        over bins is the soft one of ``state_value``.
         """
         with th.no_grad():
             # i < N: max over bins of dimension i+1 given the dataset's a^{1:i}
             if same_step_q is None:
                 same_step_q = self.q_net_target(observations, action_bins)  # (B, N, H, K)
-            next_dim_q_max = same_step_q[:, 1:].amin(dim=2).amax(dim=2)  # (B, N-1)
+            next_dim_q_max = state_value(same_step_q[:, 1:], temperature)  # (B, N-1)
             # i = N: bootstrap from dimension 1 of the next state (needs the state token only)
             q_next_state = self.q_net_target.first_dim_q_values(next_observations)  # (B, H, K)
-            next_state_q_max = q_next_state.amin(dim=1).amax(dim=1, keepdim=True)  # (B, 1)
+            next_state_q_max = state_value(q_next_state, temperature).unsqueeze(1)  # (B, 1)
             return bellman_targets(next_dim_q_max, next_state_q_max, rewards, dones, discounts)
 
     def conservative_loss(self, q_values: th.Tensor, action_bins: th.Tensor, q_taken: th.Tensor) -> th.Tensor:
@@ -306,11 +385,15 @@ class QTransformer(OffPolicyAlgorithm):
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self.policy.set_training_mode(True)
-        self._update_learning_rate(self.policy.optimizer)
+        optimizers = [self.policy.optimizer]
+        if self.ent_coef_optimizer is not None:
+            optimizers.append(self.ent_coef_optimizer)
+        self._update_learning_rate(optimizers)
 
-        losses, td_losses, conservative_losses, q_means = [], [], [], []
+        losses, td_losses, conservative_losses, q_means, alphas, entropies = [], [], [], [], [], []
         conservative = self.eta > 0 and self.regularizer != "none"  # a term over all bins, with gradients
         for _ in range(gradient_steps):
+            alpha = self._alpha() if self.backup == "soft" else None
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             # For n-step replay, the discount is gamma**n (when no early termination)
             discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
@@ -327,6 +410,7 @@ class QTransformer(OffPolicyAlgorithm):
                 replay_data.dones,
                 discounts,
                 same_step_q=q_values.detach() if self.same_step_target == "online" else None,
+                temperature=alpha,
             )  # (B, N)
             if self.mc_return_bound and hasattr(replay_data, "mc_returns"):
                 # Q(s, a^{1:i}) >= Q(s, a) >= the return the data obtained (Q-Transformer's lower bound)
@@ -342,6 +426,16 @@ class QTransformer(OffPolicyAlgorithm):
                 conservative_loss = self.conservative_loss(q_values, action_bins, q_taken)
                 loss = td_loss + self.eta * conservative_loss  # eq. 8
                 conservative_losses.append(conservative_loss.detach())
+
+            if alpha is not None:  # SAC's temperature loss, per dimension: raise alpha when entropy is too low
+                entropy = policy_entropy(q_values.detach(), alpha)
+                if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
+                    ent_coef_loss = self.log_ent_coef * (entropy - self.target_entropy)
+                    self.ent_coef_optimizer.zero_grad()
+                    ent_coef_loss.sum().backward()
+                    self.ent_coef_optimizer.step()
+                alphas.append(alpha)
+                entropies.append(entropy)
 
             self.policy.optimizer.zero_grad()
             loss.backward()
@@ -363,6 +457,9 @@ class QTransformer(OffPolicyAlgorithm):
         if conservative_losses:  # not computed when it is not in the loss (eta = 0 or no regularizer)
             self.logger.record("train/conservative_loss", th.stack(conservative_losses).mean().item())
         self.logger.record("train/q_mean", th.stack(q_means).mean().item())
+        if alphas:
+            self.logger.record("train/ent_coef", th.stack(alphas).mean().item())
+            self.logger.record("train/entropy", th.stack(entropies).mean().item())
 
     # --- acting (eq. 1) ---------------------------------------------------------------------------
     def predict(
@@ -374,8 +471,11 @@ class QTransformer(OffPolicyAlgorithm):
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         """Greedy autoregressive action; with probability ``exploration_rate`` (per env) a random one.
 
-        Deterministic predictions never explore.
+        Deterministic predictions never explore. With ``backup="soft"`` the non-random actions are sampled
+        from the per-dimension ``softmax(Q / alpha)``.
         """
+        if self.backup == "soft":
+            self.policy.sampling_temperature = None if deterministic else self._alpha().item()
         if deterministic or self.exploration_rate <= 0:  # the hot path: no exploration bookkeeping
             return self.policy.predict(observation, state, episode_start, deterministic)
         vectorized = self.policy.is_vectorized_observation(observation)
@@ -424,4 +524,6 @@ class QTransformer(OffPolicyAlgorithm):
         return [*super()._excluded_save_params(), "q_net", "q_net_target"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        return ["policy", "policy.optimizer"], []
+        if self.ent_coef_optimizer is not None:
+            return ["policy", "policy.optimizer", "ent_coef_optimizer"], ["log_ent_coef"]
+        return ["policy", "policy.optimizer"], ["ent_coef_tensor"] if self.ent_coef_tensor is not None else []
