@@ -49,6 +49,21 @@ def test_targets_match_hand_computed_example():
     assert th.allclose(targets, th.tensor([[4.0, 6.4], [-1.5, 2.0]]))
 
 
+def test_advantage_learning_widens_the_gap_by_hand():
+    model = make_model(gamma=0.9, advantage_learning=0.5)
+    same_state = th.tensor([[[[1.0, 4.0], [2.0, 3.0]], [[0.0, 6.0], [1.0, 5.0]]]])  # (B=1, N=2, H=2, K=2)
+    model.q_net_target = TableQ(same_state, th.tensor([[[2.0, 0.0], [2.0, 1.0]]]))
+    bins = th.tensor([[0, 0]])  # the dataset took bin 0 in both dimensions
+    targets = model.compute_targets(None, bins, None, th.ones(1, 1), th.zeros(1, 1), 0.9)
+    # plain targets (eq. 9): dim 1: max(min([0, 6], [1, 5])) = 5; dim 2: 1 + 0.9 * max(min([2, 0], [2, 1])) = 2.8
+    # gaps, min over heads: dim 1: max([1, 3]) - 1 = 2; dim 2: max([0, 5]) - 0 = 5
+    assert targets[0].tolist() == pytest.approx([5.0 - 0.5 * 2.0, 2.8 - 0.5 * 5.0])
+    model.advantage_learning = 0.0
+    assert model.compute_targets(None, bins, None, th.ones(1, 1), th.zeros(1, 1), 0.9)[0].tolist() == pytest.approx(
+        [5.0, 2.8]
+    )
+
+
 def test_n_step_discounts_and_truncation_bootstrap():
     model = make_model()
     model.q_net_target = TableQ(th.zeros(1, 2, 1, 2), th.tensor([[[10.0, 0.0]]]))
@@ -80,6 +95,7 @@ def test_conservative_terms():
         ({"policy_kwargs": {"n_bins": 1}}, ValueError, "n_bins"),
         ({"policy_kwargs": {"dueling": True, "advantage_scale": 0.0}}, ValueError, "advantage_scale"),
         ({"eta": -1.0}, ValueError, "eta"),
+        ({"advantage_learning": 1.0}, ValueError, "advantage_learning"),
         ({"action_noise": -0.1}, ValueError, "action_noise"),
     ],
 )

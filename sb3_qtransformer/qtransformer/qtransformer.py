@@ -125,6 +125,10 @@ class QTransformer(OffPolicyAlgorithm):
     :param reward_scale: factor on every reward in the targets (keeps Q-values in a range the network fits)
     :param mc_return_bound: clamp the targets from below by the discounted return the data obtained
         (Q-Transformer's Monte-Carlo lower bound; valid for non-negative rewards, such as MetaWorld's)
+    :param advantage_learning: weight ``k`` in [0, 1) of the advantage-learning operator (Bellemare et al.,
+        2016): every target minus ``k * (max_b Q(s, a^{<i}, b) - Q(s, a^{<=i}))``, from the same Q-values as the
+        within-step maxima. It widens the gap between the best bin and the others about 1 / (1 - k) times and
+        keeps the greedy policy optimal; for small action gaps (short time steps). 0: off
     :param backup: "max" (eq. 9: the max over bins) or "soft" (soft Q-learning: ``alpha * logsumexp(Q / alpha)``
         over bins for every dimension, which under the autoregressive factorisation is the soft value of the
         whole action; non-deterministic actions are then sampled from ``softmax(Q / alpha)`` dimension by
@@ -177,6 +181,7 @@ class QTransformer(OffPolicyAlgorithm):
         same_step_target: str = "online",
         reward_scale: float = 1.0,
         mc_return_bound: bool = False,
+        advantage_learning: float = 0.0,
         backup: str = "max",
         ent_coef: str | float = "auto",
         target_entropy: str | float = "auto",
@@ -199,6 +204,8 @@ class QTransformer(OffPolicyAlgorithm):
         self._check_ent_coef(ent_coef)
         if not (target_entropy == "auto" or isinstance(target_entropy, (int, float))):
             raise ValueError(f"target_entropy must be 'auto' or a float (nats per dimension), got {target_entropy!r}")
+        if not 0.0 <= advantage_learning < 1.0:
+            raise ValueError(f"advantage_learning must be in [0, 1), got {advantage_learning}")
         if not reward_scale > 0:
             raise ValueError(f"reward_scale must be > 0, got {reward_scale}")
         if eta < 0:
@@ -249,6 +256,7 @@ class QTransformer(OffPolicyAlgorithm):
         self.same_step_target = same_step_target
         self.reward_scale = reward_scale
         self.mc_return_bound = mc_return_bound
+        self.advantage_learning = advantage_learning
         self.backup = backup
         self.ent_coef = ent_coef
         self.target_entropy = target_entropy
@@ -352,7 +360,7 @@ class QTransformer(OffPolicyAlgorithm):
         The next state's value always comes from the target network. The within-step maxima (i < N) come
         from ``same_step_q`` (B, N, H, K) when given (the online network's detached Q-values, see
         ``same_step_target``), else from the target network too. With ``temperature`` (alpha), every max
-        over bins is the soft one of ``state_value``.
+        over bins is the soft one of ``state_value``. ``advantage_learning`` subtracts its gap term from them.
         """
         with th.no_grad():
             # i < N: max over bins of dimension i+1 given the dataset's a^{1:i}
@@ -362,7 +370,12 @@ class QTransformer(OffPolicyAlgorithm):
             # i = N: bootstrap from dimension 1 of the next state (needs the state token only)
             q_next_state = self.q_net_target.first_dim_q_values(next_observations)  # (B, H, K)
             next_state_q_max = state_value(q_next_state, temperature).unsqueeze(1)  # (B, 1)
-            return bellman_targets(next_dim_q_max, next_state_q_max, rewards, dones, discounts)
+            targets = bellman_targets(next_dim_q_max, next_state_q_max, rewards, dones, discounts)
+            if self.advantage_learning > 0:  # T Q(s, a) - k (V(s) - Q(s, a)), per dimension
+                index = action_bins[:, :, None, None].expand(-1, -1, same_step_q.shape[2], 1)
+                q_taken = same_step_q.gather(dim=3, index=index).squeeze(3).amin(dim=2)  # (B, N)
+                targets = targets - self.advantage_learning * (state_value(same_step_q, temperature) - q_taken)
+            return targets
 
     def conservative_loss(self, q_values: th.Tensor, action_bins: th.Tensor, q_taken: th.Tensor) -> th.Tensor:
         """Conservative term of eq. 7 (``"cql"``) or Q-Transformer's original regulariser (``"min_value"``).
