@@ -5,7 +5,8 @@ Every ``--every`` env steps it prints: eval reward and success (``--episodes`` e
 and ``train/td_loss``, the mean reward the agent collected so far and over the last ``--every`` steps,
 and how many distinct greedy bins each action dimension takes over the last 500 visited states
 (1 everywhere = the greedy policy ignores the state), the fraction of those greedy bins at either end of
-the range, and the greedy first-dimension Q-value there (against ``q_mean``, the dataset bins' Q).
+the range, and the greedy first-dimension Q-value there (against ``q_mean``, the dataset bins' Q) with
+its spread over bins (max - min: the scale of the action gap the argmax has to resolve).
 
     python benchmarks/diagnose.py --task reach-v3 --steps 20000 --seed 0 --name default
     python benchmarks/diagnose.py --task reach-v3 --steps 20000 --kwargs '{"same_step_target": "target"}'
@@ -51,7 +52,9 @@ class Diagnostics(BaseCallback):
         spread = [len(np.unique(bins[:, dim].numpy())) for dim in range(bins.shape[1])]
         edge = ((bins == 0) | (bins == self.model.n_bins - 1)).float().mean(dim=0)  # saturated greedy dims
         with th.no_grad():
-            q_greedy = self.model.q_net.first_dim_q_values(recent).amin(dim=1).amax(dim=1).mean()
+            q_first = self.model.q_net.first_dim_q_values(recent).amin(dim=1)  # (500, K)
+            q_greedy = q_first.amax(dim=1).mean()
+            q_spread = (q_first.amax(dim=1) - q_first.amin(dim=1)).mean()  # the action gap's scale
         soft = ""  # backup="soft": its alpha and the policy's entropy per dimension (nats)
         if "train/ent_coef" in logged:
             soft = f"alpha={logged['train/ent_coef']:.3g} entropy={logged['train/entropy']:.2f} "
@@ -60,7 +63,8 @@ class Diagnostics(BaseCallback):
             f"q_mean={logged.get('train/q_mean', 0.0):.1f} td_loss={logged.get('train/td_loss', 0.0):.2f} "
             f"reward_so_far={seen.mean():.2f} recent_reward={seen[-self.every :].mean():.2f} "
             f"greedy_bins_per_dim={spread} greedy_at_edge={[round(float(e), 2) for e in edge]} "
-            f"q_greedy_dim1={float(q_greedy):.1f} {soft}{time.perf_counter() - self.start:.0f}s",
+            f"q_greedy_dim1={float(q_greedy):.1f} q_spread_dim1={float(q_spread):.2f} "
+            f"{soft}{time.perf_counter() - self.start:.0f}s",
             flush=True,
         )
         return True
