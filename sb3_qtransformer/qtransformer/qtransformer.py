@@ -270,17 +270,18 @@ class QTransformer(OffPolicyAlgorithm):
             self._setup_model()
 
     @staticmethod
-    def _check_ent_coef(ent_coef: str | float) -> None:
+    def _check_ent_coef(ent_coef: str | float) -> float:
+        """alpha's fixed or initial value: ``ent_coef`` itself, 1 for "auto", X for "auto_X"."""
+        value = ent_coef
         if isinstance(ent_coef, str):
-            initial = ent_coef.split("_", 1)[1] if ent_coef.startswith("auto_") else ("1" if ent_coef == "auto" else "")
-            try:
-                valid = float(initial) > 0
-            except ValueError:
-                valid = False
-        else:
-            valid = isinstance(ent_coef, (int, float)) and ent_coef > 0
-        if not valid:
+            value = ent_coef.split("_", 1)[1] if ent_coef.startswith("auto_") else ("1" if ent_coef == "auto" else "")
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            value = 0.0
+        if not value > 0:
             raise ValueError(f"ent_coef must be a float > 0, 'auto' or 'auto_<initial value > 0>', got {ent_coef!r}")
+        return value
 
     @staticmethod
     def _check_action_space(action_space: spaces.Space | None) -> None:
@@ -319,12 +320,12 @@ class QTransformer(OffPolicyAlgorithm):
         if self.target_entropy == "auto":
             self.target_entropy = float(np.log(self.n_bins / 2.0) - 1.0)
         self.target_entropy = float(self.target_entropy)
-        if isinstance(self.ent_coef, str):  # "auto" or "auto_<initial>"
-            initial = float(self.ent_coef.split("_", 1)[1]) if "_" in self.ent_coef else 1.0
-            self.log_ent_coef = th.full((1,), np.log(initial), device=self.device).requires_grad_(True)
+        value = self._check_ent_coef(self.ent_coef)
+        if isinstance(self.ent_coef, str):  # "auto" or "auto_<initial>": learned
+            self.log_ent_coef = th.full((1,), np.log(value), device=self.device).requires_grad_(True)
             self.ent_coef_optimizer = th.optim.Adam([self.log_ent_coef], lr=self.lr_schedule(1))
         else:
-            self.ent_coef_tensor = th.tensor(float(self.ent_coef), device=self.device)
+            self.ent_coef_tensor = th.tensor(value, device=self.device)
 
     def _alpha(self) -> th.Tensor:
         """Current alpha of the soft backup (a detached scalar tensor)."""
