@@ -69,6 +69,12 @@ def test_expansion_values_and_budget_merge():
     assert fig4[-1].key == "reward-median+debias__noise_mean-100.0"
     small = load_study(CONFIGS / "noise_fixed_sigma.yml").expand("small")
     assert {c.config.protocol for c in small} == {"paper-small"} and {c.seed for c in small} == {0, 1, 2}
+    fig2 = load_study(CONFIGS / "lr_schedules_agents.yml").expand("learning")  # a budget's sub-grid
+    assert [c.key for c in fig2] == [f"lr_schedule-{s}__agents-{n}" for s in ("linear", "log_curve") for n in (1, 4)]
+    assert {c.config.protocol for c in fig2} == {"paper-small"}
+    noise = load_study(CONFIGS / "noise_fixed_mean.yml").expand("learning")
+    arms = {(c.config.robust, c.config.noise_std) for c in noise}
+    assert arms == {(r, s) for r in (False, True) for s in (1.0, 10.0)}
 
 
 def test_variant_axis(tmp_path):
@@ -99,6 +105,12 @@ def test_bad_study_configs(tmp_path):
         load_study(write_config(tmp_path / "b.yml", {"agents": [1]})).expand("huge")
     with pytest.raises(ValueError, match="noise_std"):
         load_study(write_config(tmp_path / "c.yml", {"noise_std": [1.0, -1.0]})).expand("smoke")
+    sub = {"smoke": {"timesteps": 200, "grid": {"agents": [3]}}}
+    with pytest.raises(ValueError, match=r"grid axis 'agents' needs a non-empty list of values among \[1, 2\]"):
+        load_study(write_config(tmp_path / "d.yml", {"agents": [1, 2]}, budgets=sub))
+    sub = {"smoke": {"timesteps": 200, "grid": {"robust": [True]}}}
+    with pytest.raises(ValueError, match=r"grid axis 'robust' unknown; choose among \['agents'\]"):
+        load_study(write_config(tmp_path / "e.yml", {"agents": [1, 2]}, budgets=sub))
 
 
 def test_auc_of_hand_made_curves():

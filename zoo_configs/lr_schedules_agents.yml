@@ -21,6 +21,13 @@ budgets:
     seeds: 1
     eval_freq: 3000
     eval_episodes: 5
+  learning:              # a 2-core machine, where learning shows: Fig. 2's linear and log_curve for 1 and 4 agents
+    protocol: paper-small  # the paper protocol with the width-64 network and batch 256 x n (protocols.py)
+    grid: {lr_schedule: [linear, log_curve], agents: [1, 4]}   # log_curve is linear at n = 1 (section 4.2)
+    timesteps: 100000    # the schedules run their course over these 100k (the paper's: over 300k)
+    seeds: 1
+    eval_freq: 10000
+    eval_episodes: 10
   paper:                 # section 5: T = 300,000, 6 seeds
     timesteps: 300000
     seeds: 6

@@ -22,6 +22,13 @@ budgets:
     seeds: 1
     eval_freq: 3000
     eval_episodes: 5
+  learning:              # a 2-core machine, where learning shows: two sigmas, plain and robust
+    protocol: paper-small  # the paper protocol with the width-64 network (protocols.py)
+    grid: {noise_std: [1.0, 10.0]}
+    timesteps: 100000
+    seeds: 1
+    eval_freq: 10000
+    eval_episodes: 10
   paper:                 # section 6: 1 agent, 600,000 env steps
     timesteps: 600000
     seeds: 6

@@ -9,6 +9,7 @@ A study config::
     budgets:
       smoke: {timesteps: 400, seeds: 1, eval_freq: 200, eval_episodes: 1, hyperparams: {...}}
       paper: {timesteps: 300000, seeds: 6, eval_freq: 10000, eval_episodes: 10}
+      learning: {timesteps: 100000, seeds: 1, grid: {agents: [4]}}   # a budget may run a sub-grid
     figure: {kind: curves, panels: lr_schedule, lines: agents}
 
 A grid axis may also be a mapping of named variants, each setting several RunConfig fields, e.g.
@@ -16,7 +17,8 @@ A grid axis may also be a mapping of named variants, each setting several RunCon
 the cell then carries the variant's name (``reward-median+debias``).
 
 ``hyperparams`` are QTransformer keyword arguments, the keys of ``hyperparams/qtransformer.yml``;
-a budget's ``hyperparams`` are merged over the base ones.
+a budget's ``hyperparams`` are merged over the base ones, and a budget's ``grid`` (optional) keeps only
+some values of each axis it names, e.g. ``learning: {..., grid: {lr_schedule: [linear, log_curve], agents: [1, 4]}}``.
 """
 
 import dataclasses
@@ -30,7 +32,7 @@ import yaml
 from sb3_qtransformer.run import RunConfig
 
 RUN_FIELDS = {f.name for f in dataclasses.fields(RunConfig)}
-BUDGET_KEYS = (RUN_FIELDS - {"seed"}) | {"seeds"}  # steps, seeds, eval settings; may also move the task
+BUDGET_KEYS = (RUN_FIELDS - {"seed"}) | {"seeds", "grid"}  # steps, seeds, eval settings, a sub-grid; may move the task
 FIGURE_KINDS = ("curves", "auc")
 
 
@@ -81,6 +83,7 @@ class StudyConfig:
                 )
             if set(values) - BUDGET_KEYS:
                 raise ValueError(f"{self.name}: budget {budget!r} has unknown keys {sorted(set(values) - BUDGET_KEYS)}")
+            self._check_subgrid(budget, values.get("grid", {}))
         kind = self.figure.get("kind", "curves")
         if kind not in FIGURE_KINDS:
             raise ValueError(f"{self.name}: figure kind {kind!r} unknown; choose one of {FIGURE_KINDS}")
@@ -99,6 +102,22 @@ class StudyConfig:
                     f"got {fields!r}; choose among {sorted(RUN_FIELDS - {'seed', 'hyperparams'})}"
                 )
 
+    def _check_subgrid(self, budget: str, subgrid: dict[str, Any]) -> None:
+        """A budget's ``grid`` keeps, per axis, some of the config's values (or variant names)."""
+        if not isinstance(subgrid, dict):
+            raise ValueError(f"{self.name}: budget {budget!r} grid must map axes to lists of values, got {subgrid!r}")
+        for name, kept in subgrid.items():
+            if name not in self.grid:
+                raise ValueError(
+                    f"{self.name}: budget {budget!r} grid axis {name!r} unknown; choose among {list(self.grid)}"
+                )
+            allowed = [label for label, _ in self.axis_values(name)]
+            if not isinstance(kept, list) or not kept or any(value not in allowed for value in kept):
+                raise ValueError(
+                    f"{self.name}: budget {budget!r} grid axis {name!r} needs a non-empty list of values among "
+                    f"{allowed}, got {kept!r}"
+                )
+
     @property
     def grid_fields(self) -> set[str]:
         """The RunConfig fields the grid sets (an axis's own name, or the fields of its variants)."""
@@ -107,12 +126,11 @@ class StudyConfig:
             fields |= {key for variant in values.values() for key in variant} if isinstance(values, dict) else {name}
         return fields
 
-    def axis_values(self, name: str) -> list[tuple[Any, dict[str, Any]]]:
-        """An axis as (value or variant name, RunConfig fields it sets) pairs."""
+    def axis_values(self, name: str, keep: list[Any] | None = None) -> list[tuple[Any, dict[str, Any]]]:
+        """An axis as (value or variant name, RunConfig fields it sets) pairs, only those in ``keep`` if given."""
         values = self.grid[name]
-        if isinstance(values, dict):
-            return list(values.items())
-        return [(value, {name: value}) for value in values]
+        pairs = list(values.items()) if isinstance(values, dict) else [(value, {name: value}) for value in values]
+        return pairs if keep is None else [(label, fields) for label, fields in pairs if label in keep]
 
     def expand(self, budget: str) -> list[Cell]:
         """Every grid point x seed at ``budget`` (``smoke``, ``paper``, ...), as validated RunConfigs."""
@@ -121,9 +139,10 @@ class StudyConfig:
         scale = dict(self.budgets[budget])
         seeds = int(scale.pop("seeds", 1))
         hyperparams = {**self.base.get("hyperparams", {}), **scale.pop("hyperparams", {})}
+        subgrid = scale.pop("grid", {})
         names = list(self.grid)
         cells = []
-        for values in itertools.product(*(self.axis_values(name) for name in names)):
+        for values in itertools.product(*(self.axis_values(name, subgrid.get(name)) for name in names)):
             params = tuple((name, label) for name, (label, _) in zip(names, values, strict=True))
             fields = {key: value for _, variant in values for key, value in variant.items()}
             for seed in range(seeds):
