@@ -184,6 +184,22 @@ def test_resume_and_a_failing_cell(tmp_path):
         run_study(write_config(tmp_path / "other.yml", {"agents": [1]}, name="other"), "smoke", out, progress=False)
 
 
+def test_a_study_that_gains_seeds_goes_on(tmp_path):
+    config = write_config(tmp_path / "tiny.yml", {"agents": [1, 2]})
+    out = tmp_path / "out"
+    assert run_study(config, "smoke", out, progress=False)["ran"] == ["agents-1/seed0", "agents-2/seed0"]
+    mtime = (out / "runs" / "agents-1" / "seed0" / "model.zip").stat().st_mtime
+    record = yaml.safe_load(config.read_text())
+    record["budgets"]["smoke"]["seeds"] = 2
+    config.write_text(yaml.safe_dump(record))
+    again = run_study(config, "smoke", out, progress=False)  # only the new seed runs; the done ones are kept
+    assert again["ran"] == ["agents-1/seed1", "agents-2/seed1"] and again["pending"] == again["failed"] == []
+    assert (out / "runs" / "agents-1" / "seed0" / "model.zip").stat().st_mtime == mtime
+    storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(out / "study.log")))
+    taken = [t.user_attrs["run_id"] for t in optuna.load_study(study_name="tiny-smoke", storage=storage).trials]
+    assert taken == ["agents-1/seed0", "agents-2/seed0", "agents-1/seed1", "agents-2/seed1"]  # seed by seed
+
+
 def test_real_smoke_study_end_to_end(tmp_path, capsys):
     out = tmp_path / "noise"
     args = ["study", "run", str(CONFIGS / "noise_fixed_mean.yml"), "--budget", "smoke", "--out", str(out)]

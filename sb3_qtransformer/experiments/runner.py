@@ -1,6 +1,6 @@
 """Run a study: every cell and seed, resumable, over K local processes or many machines.
 
-The work queue is Optuna's: a study whose ``GridSampler`` walks the list of runs. Its storage is a
+The work queue is Optuna's: a study whose trials each take one run, seed by seed. Its storage is a
 journal file in the output folder by default (K processes on one machine), or any Optuna storage URL
 (PostgreSQL/MySQL with heartbeats, so a crashed machine's run is retried) shared by workers on many
 machines, which then need the output folder on a shared file system. Each trial trains one run
@@ -27,6 +27,7 @@ from sb3_qtransformer.experiments.report import auc_of_run
 from sb3_qtransformer.run import train_run
 
 RUNS = "runs"
+RUN_ID = "run_id"
 STATES_DONE = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL)
 
 
@@ -49,18 +50,25 @@ def _run_dir(out: Path, cell: Cell) -> Path:
     return out / RUNS / cell.run_id
 
 
+def _run_of(trial: optuna.trial.FrozenTrial) -> str | None:
+    """The run a trial took (a user attribute; a ``run_id`` parameter in studies begun before it was one)."""
+    return trial.user_attrs.get(RUN_ID) or trial.params.get(RUN_ID)
+
+
 class _Study:
-    """The Optuna study of one (config, budget, output folder), and what remains to do in it."""
+    """The Optuna study of one (config, budget, output folder), and what remains to do in it.
+
+    Each trial takes one run, seed by seed (seed 0 of every cell first) and records it in its user
+    attributes, so a config that later gains seeds or cells goes on in the same study and folder.
+    """
 
     def __init__(self, config: StudyConfig, budget: str, out: Path, storage: str | None):
         self.config, self.budget, self.out = config, budget, out
-        self.cells = {cell.run_id: cell for cell in config.expand(budget)}
+        self.cells = {cell.run_id: cell for cell in sorted(config.expand(budget), key=lambda cell: cell.seed)}
         self.run_ids = list(self.cells)
-        self.sampler = optuna.samplers.GridSampler({"run_id": self.run_ids}, seed=0)
         self.study = optuna.create_study(
             study_name=f"{config.name}-{budget}",
             storage=make_storage(storage, out),
-            sampler=self.sampler,
             direction="maximize",
             load_if_exists=True,
         )
@@ -68,19 +76,31 @@ class _Study:
     def trials_by_run(self) -> dict[str, list[optuna.trial.FrozenTrial]]:
         by_run: dict[str, list[optuna.trial.FrozenTrial]] = {run_id: [] for run_id in self.run_ids}
         for trial in self.study.get_trials(deepcopy=False):
-            run_id = trial.params.get("run_id") or trial.system_attrs.get("fixed_params", {}).get("run_id")
-            if run_id is None and "grid_id" in trial.system_attrs:
-                run_id = self.run_ids[trial.system_attrs["grid_id"]]
-            if run_id in by_run:
+            run_id = _run_of(trial)
+            if run_id in by_run and trial.state != optuna.trial.TrialState.PRUNED:  # pruned: took no run
                 by_run[run_id].append(trial)
         return by_run
 
+    def untaken(self) -> list[str]:
+        """Runs that no trial has taken and that are not done, seed by seed."""
+        return [
+            run_id
+            for run_id, trials in self.trials_by_run().items()
+            if not trials and not (self.out / RUNS / run_id / "summary.json").exists()
+        ]
+
     def work_left(self) -> bool:
-        """An untouched grid point or an enqueued retry remains."""
-        for trials in self.trials_by_run().values():
-            if not trials or any(t.state == optuna.trial.TrialState.WAITING for t in trials):
-                return True
-        return False
+        """An untaken run or an enqueued retry remains."""
+        waiting = self.study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.WAITING,))
+        return bool(waiting) or bool(self.untaken())
+
+    def take(self, trial: optuna.Trial) -> str | None:
+        """Take the first untaken run for ``trial``; give it up to any other trial that took it too."""
+        for run_id in self.untaken():
+            trial.set_user_attr(RUN_ID, run_id)
+            if all(other.number == trial.number for other in self.trials_by_run()[run_id]):
+                return run_id
+        return None
 
     def enqueue_retries(self, stale_running: bool) -> list[str]:
         """Enqueue runs that failed (or, with a private journal, were left running by a dead process)."""
@@ -92,12 +112,14 @@ class _Study:
             if optuna.trial.TrialState.WAITING in states or optuna.trial.TrialState.COMPLETE in states:
                 continue
             if states <= {optuna.trial.TrialState.FAIL} or stale_running:
-                self.study.enqueue_trial({"run_id": run_id})
+                self.study.enqueue_trial({}, user_attrs={RUN_ID: run_id})
                 retried.append(run_id)
         return retried
 
     def objective(self, trial: optuna.Trial) -> float:
-        run_id = trial.suggest_categorical("run_id", self.run_ids)
+        run_id = trial.user_attrs.get(RUN_ID) or self.take(trial)  # an enqueued retry names its run
+        if run_id is None:
+            raise optuna.TrialPruned("every run is taken")
         run_dir = _run_dir(self.out, self.cells[run_id])
         trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")
         try:
