@@ -116,11 +116,11 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/learning"))
-    parser.add_argument("--figure", type=Path, default=Path("docs/figures/learning_door_unlock.png"))
+    parser.add_argument("--figure", type=Path, default=None, help="PNG of the curves (default: curves.png in --out)")
     parser.add_argument("--summarize-only", action="store_true", help="only tabulate and plot the CSVs in --out")
     args = parser.parse_args()
     if args.summarize_only:
-        summarize(args.out, args.task, args.figure)
+        summarize(args.out, args.task, args.figure or args.out / "curves.png")
         return
     th.set_num_threads(args.threads)
     protocol = get_protocol(args.protocol)
@@ -129,7 +129,7 @@ def main() -> None:
     for seed in args.seeds:
         for algo in args.algos:
             run(algo, args.task, args.steps, seed, *evaluation)
-    summarize(args.out, args.task, args.figure)
+    summarize(args.out, args.task, args.figure or args.out / "curves.png")
 
 
 if __name__ == "__main__":
