@@ -22,7 +22,7 @@ def test_bin_centres_are_uniform():
     assert bins_to_actions(th.arange(4)[None], 4).tolist() == [[-0.75, -0.25, 0.25, 0.75]]
 
 
-@pytest.mark.parametrize("policy_kwargs", [{}, {"n_layers": 2, "n_q_heads": 1, "dueling": True}])
+@pytest.mark.parametrize("policy_kwargs", [{}, {"act_on": "mean"}, {"n_layers": 2, "n_q_heads": 1, "dueling": True}])
 def test_incremental_argmax_equals_full_recompute(policy_kwargs):
     space = gym.spaces.Box(-1, 1, (5,), np.float32)
     obs_space = gym.spaces.Box(-np.inf, np.inf, (7,), np.float32)
@@ -38,10 +38,16 @@ def test_incremental_argmax_equals_full_recompute(policy_kwargs):
     chosen = th.zeros(64, 5, dtype=th.long)
     with th.no_grad():
         for dim in range(5):
-            q = q_net(obs, chosen)[:, dim].amin(dim=1)  # full forward pass over the whole prefix
+            q = q_net(obs, chosen)[:, dim]  # full forward pass over the whole prefix, (B, H, K)
+            q = q.mean(dim=1) if policy_kwargs.get("act_on") == "mean" else q.amin(dim=1)
             chosen[:, dim] = q.argmax(dim=1)
     assert th.equal(incremental, chosen)
     assert len(th.unique(chosen[:, 1:], dim=0)) > 1  # the second and later dims really vary
+    if "act_on" in policy_kwargs:  # and the other reduction of the twin heads decodes other bins
+        q_net.act_on = "min"
+        assert not th.equal(q_net.greedy_bins(obs), incremental)
+    with pytest.raises(ValueError, match=r"Unknown act_on 'max'; choose one of \('min', 'mean'\)"):
+        QTransformer("MlpPolicy", Env(), policy_kwargs={"n_bins": 32, **policy_kwargs, "act_on": "max"})
 
 
 def test_q_values_depend_only_on_previous_dims():

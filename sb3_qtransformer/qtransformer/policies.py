@@ -19,6 +19,7 @@ from torch import nn
 from sb3_qtransformer.qtransformer.precision import BF16_MIN_DECODE_BATCH, autocast, check_precision, uses_bf16
 
 KVCache = list[tuple[th.Tensor, th.Tensor]]
+ACT_ON = ("min", "mean")  # how the greedy decode combines twin Q-heads
 
 
 # ---------------------------------------------------------------------------------------------
@@ -145,6 +146,8 @@ class QTransformerNetwork(BasePolicy):
     :param precision: "auto" (bf16 autocast where the hardware runs it fast), "bf16" or "fp32"
     :param compile_decode: ``torch.compile`` the greedy decode (one graph for all dimensions; compiled
         on the first call for each batch size, eager if compiling fails)
+    :param act_on: twin heads only: the greedy decode's argmax is over their "min" (the targets' value)
+        or their "mean" (the seed code's: half the variance of one head's fitting error)
     :param normalize_images: as in SB3
     """
 
@@ -169,11 +172,15 @@ class QTransformerNetwork(BasePolicy):
         bin_basis: int | None = 32,
         precision: str = "auto",
         compile_decode: bool = False,
+        act_on: str = "min",
         normalize_images: bool = True,
     ):
         super().__init__(
             observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
         )
+        if act_on not in ACT_ON:
+            raise ValueError(f"Unknown act_on {act_on!r}; choose one of {ACT_ON}")
+        self.act_on = act_on
         self.precision = check_precision(precision)
         self.compile_decode = bool(compile_decode)
         self._compiled_decode: Any = None
@@ -332,7 +339,8 @@ class QTransformerNetwork(BasePolicy):
         for dim in range(self.n_dims):
             with autocast(bf16, device):
                 hidden, kv_caches = self._run_blocks(tokens, kv_caches)
-            q_values = self.q_head(hidden)[:, 0].amin(dim=1)  # (B, K), min over Q-heads
+            q_heads = self.q_head(hidden)[:, 0]  # (B, H, K)
+            q_values = q_heads.amin(dim=1) if self.act_on == "min" else q_heads.mean(dim=1)  # (B, K)
             if temperature is not None:  # Gumbel-max: argmax(Q + alpha * Gumbel noise) ~ softmax(Q / alpha)
                 q_values = q_values - temperature * th.empty_like(q_values).exponential_().log()
             best = q_values.argmax(dim=1)  # (B,)
@@ -358,6 +366,7 @@ class QTransformerNetwork(BasePolicy):
             bin_basis=self.bin_basis,
             precision=self.precision,
             compile_decode=self.compile_decode,
+            act_on=self.act_on,
         )
         return data
 
@@ -386,6 +395,7 @@ class QTransformerPolicy(BasePolicy):
         AVX512-BF16 CPUs, CUDA GPUs with bf16), "bf16", or "fp32" (off)
     :param compile_decode: ``torch.compile`` the greedy decode (``predict``): about 3.5x faster at batch 1
         on CPU once compiled (1.6x SAC's latency, see docs/benchmarks.md), after a compile of 7-17 s per batch size
+    :param act_on: "min" or "mean" of the twin Q-heads for the greedy argmax (targets always use the min)
     :param features_extractor_class: SB3 features extractor class
     :param features_extractor_kwargs: its keyword arguments
     :param normalize_images: as in SB3
@@ -415,6 +425,7 @@ class QTransformerPolicy(BasePolicy):
         bin_basis: int | None = 32,
         precision: str = "auto",
         compile_decode: bool = False,
+        act_on: str = "min",
         features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
         features_extractor_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
@@ -456,6 +467,7 @@ class QTransformerPolicy(BasePolicy):
             "bin_basis": bin_basis,
             "precision": check_precision(precision),
             "compile_decode": bool(compile_decode),
+            "act_on": act_on,
             "normalize_images": normalize_images,
         }
         self._build(lr_schedule)
