@@ -25,8 +25,10 @@ from sb3_qtransformer.experiments import auc
 from sb3_qtransformer.experiments.report import load_results, study_record
 
 
-def seed_code_key(row: pd.Series) -> tuple[str, str | None, int]:
-    """(experiment, cell or None, agents) of the seed code's run of one of our cells."""
+def seed_code_key(row: pd.Series, base: dict) -> tuple[str, str | None, int]:
+    """(experiment, cell or None, agents) of the seed code's run of one of our cells (``base``: the study's)."""
+    row = pd.concat([pd.Series(base), row])  # a field the grid does not set comes from the study's base
+    row = row[~row.index.duplicated(keep="last")]
     if "lr_schedule" in row and isinstance(row["lr_schedule"], str):
         agents = int(row["agents"])
         return ("linear" if agents == 1 else row["lr_schedule"]), None, agents
@@ -76,12 +78,13 @@ def main() -> None:
             ours.append(f"{at_x.mean():.2f} +- {at_x.std(ddof=0):.2f}" if len(at_x) else "-")
         aucs = [auc(run["step"], run["success"]) for run in reached]
         our_auc = f"{np.mean(aucs):.3f} +- {np.std(aucs):.3f}" if aucs else "not reached"
-        seed_code = seed_code_run(reference, seed_code_key(cell.iloc[0]))
+        key = seed_code_key(cell.iloc[0], record["study"].get("base", {}))
+        seed_code = seed_code_run(reference, key)
         same_steps = seed_code[seed_code["env_step_per_agent"].isin(eval_steps)]  # the AUC over our evaluations' x
         theirs = ", ".join(f"{at_or_before(seed_code, 'env_step_per_agent', x):.1f}" for x in checkpoints)
         their_auc = auc(same_steps["env_step_per_agent"], same_steps["success"]) if len(same_steps) else math.nan
         print(f"| {name} | {len(runs)} | " + " | ".join(ours) + f" | {our_auc} | {theirs} | {their_auc:.3f} |")
-        panels.append((name, runs, seed_code, seed_code_key(cell.iloc[0])))
+        panels.append((name, runs, seed_code, key))
 
     if args.figure is not None:
         import matplotlib
