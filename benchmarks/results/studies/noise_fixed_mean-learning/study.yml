@@ -1,0 +1,59 @@
+config: zoo_configs/noise_fixed_mean.yml
+budget: learning
+study:
+  name: noise_fixed_mean
+  description: Fig. 4 - noise with fixed mean mu = 0, sigma in {0.1, 1, 5, 10}; plain
+    vs robust, door-unlock-v3
+  base:
+    protocol: paper
+    task: door-unlock-v3
+    noise_mean: 0.0
+    hyperparams: {}
+  grid:
+    robust:
+    - false
+    - true
+    noise_std:
+    - 0.1
+    - 1.0
+    - 5.0
+    - 10.0
+  budgets:
+    smoke:
+      timesteps: 400
+      seeds: 1
+      eval_freq: 200
+      eval_episodes: 1
+      hyperparams:
+        learning_starts: 100
+        batch_size: 32
+        policy_kwargs:
+          n_bins: 16
+          d_model: 16
+          n_heads: 2
+          state_net_arch:
+          - 32
+    reduced:
+      timesteps: 15000
+      seeds: 1
+      eval_freq: 3000
+      eval_episodes: 5
+    learning:
+      protocol: paper-small
+      grid:
+        noise_std:
+        - 1.0
+        - 10.0
+      timesteps: 100000
+      seeds: 1
+      eval_freq: 10000
+      eval_episodes: 10
+    paper:
+      timesteps: 600000
+      seeds: 6
+      eval_freq: 10000
+      eval_episodes: 10
+  figure:
+    kind: curves
+    panels: robust
+    lines: noise_std
