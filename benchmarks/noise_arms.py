@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from seed_code_compare import DEFAULT_REFERENCE, save_success_figure  # a script beside this one
+from seed_code_compare import DEFAULT_REFERENCE, save_success_figure, seed_code_run  # a script beside this one
 
 from sb3_qtransformer.experiments import auc
 
@@ -54,13 +54,10 @@ def main() -> None:
             f"| {label} | {len(runs)} | {aucs.mean():.3f} +- {aucs.std():.3f} | {aucs.mean() / reference_auc:.2f} "
             f"| {finals.mean():.2f} +- {finals.std():.2f} |"
         )
-    seed_code = pd.read_csv(args.reference)
-    seed_code = seed_code[seed_code["experiment"] == "noise -1(depot)"]
+    reference = pd.read_csv(args.reference)
     curves = {}
     for label, cell in SEED_CODE_CELLS.items():
-        run = (
-            seed_code[seed_code["cell"] == cell].drop_duplicates("env_step_per_agent").sort_values("env_step_per_agent")
-        )
+        run = seed_code_run(reference, "noise -1(depot)", cell=cell)
         curves[label] = run
         within = run[run["env_step_per_agent"] <= span]
         short = auc(within["env_step_per_agent"], within["success"])

@@ -19,6 +19,14 @@ DEFAULT_REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference"
 CHECKPOINTS = (50_000, 100_000, 150_000, 200_000)
 
 
+def seed_code_run(reference: pd.DataFrame, experiment: str, agents: int = 1, cell: str | None = None) -> pd.DataFrame:
+    """One run of the seed code's logs (its rows are logged more than once), in step order."""
+    rows = reference[(reference["experiment"] == experiment) & (reference["agents"] == agents)]
+    if cell is not None:
+        rows = rows[rows["cell"] == cell]
+    return rows.drop_duplicates("env_step_per_agent").sort_values("env_step_per_agent")
+
+
 def at_or_before(frame: pd.DataFrame, step_column: str, x: int) -> float:
     """Success of the last evaluation at or before ``x`` (NaN if none)."""
     rows = frame[frame[step_column] <= x]
@@ -63,8 +71,7 @@ def main() -> None:
     args = parser.parse_args()
 
     reference = pd.read_csv(args.reference)
-    seed_code = reference[(reference["experiment"] == args.experiment) & (reference["agents"] == args.agents)]
-    seed_code = seed_code.drop_duplicates("env_step_per_agent").sort_values("env_step_per_agent")
+    seed_code = seed_code_run(reference, args.experiment, args.agents)
     groups = {args.label: (args.runs, read_runs(args.runs))}
     if args.baseline:
         groups[args.baseline_label] = (args.baseline, read_runs(args.baseline))

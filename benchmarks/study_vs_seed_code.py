@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from seed_code_compare import DEFAULT_REFERENCE, at_or_before  # a script beside this one
+from seed_code_compare import DEFAULT_REFERENCE, at_or_before, seed_code_run  # a script beside this one
 
 from sb3_qtransformer.experiments import auc
 from sb3_qtransformer.experiments.report import load_results, study_record
@@ -36,14 +36,6 @@ def seed_code_key(row: pd.Series, base: dict) -> tuple[str, str | None, int]:
         "noise -1(depot)" if row.get("robust") or row.get("reward") in ("median", "median+debias") else "noise(depot)"
     )
     return experiment, f"{row['noise_mean']:g},{row['noise_std']:g}", 1
-
-
-def seed_code_run(reference: pd.DataFrame, key: tuple[str, str | None, int]) -> pd.DataFrame:
-    experiment, cell, agents = key
-    rows = reference[(reference["experiment"] == experiment) & (reference["agents"] == agents)]
-    if cell is not None:
-        rows = rows[rows["cell"] == cell]
-    return rows.drop_duplicates("env_step_per_agent").sort_values("env_step_per_agent")
 
 
 def main() -> None:
@@ -79,7 +71,7 @@ def main() -> None:
         aucs = [auc(run["step"], run["success"]) for run in reached]
         our_auc = f"{np.mean(aucs):.3f} +- {np.std(aucs):.3f}" if aucs else "not reached"
         key = seed_code_key(cell.iloc[0], record["study"].get("base", {}))
-        seed_code = seed_code_run(reference, key)
+        seed_code = seed_code_run(reference, key[0], key[2], key[1])
         same_steps = seed_code[seed_code["env_step_per_agent"].isin(eval_steps)]  # the AUC over our evaluations' x
         theirs = ", ".join(f"{at_or_before(seed_code, 'env_step_per_agent', x):.1f}" for x in checkpoints)
         their_auc = auc(same_steps["env_step_per_agent"], same_steps["success"]) if len(same_steps) else math.nan

@@ -28,7 +28,6 @@ from sb3_qtransformer.run import train_run
 
 RUNS = "runs"
 RUN_ID = "run_id"
-STATES_DONE = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL)
 
 
 def make_storage(storage: str | None, out: Path) -> optuna.storages.BaseStorage:
