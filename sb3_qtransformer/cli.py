@@ -57,6 +57,13 @@ def add_train_parser(sub) -> None:
         "network); paper-small: the same with the small default network and batch 256 x agents",
     )
     p.add_argument("--lr-schedule", choices=SCHEDULES, default=None, help="LR schedule of section 4.2")
+    p.add_argument(
+        "--schedule-timesteps",
+        type=int,
+        default=None,
+        help="the T the LR schedule is laid out for, counted like --timesteps (default: --timesteps); "
+        "larger runs only its start, e.g. 100000 of a 300000 schedule",
+    )
     p.add_argument("--noise-mean", type=float, default=0.0, help="mean of the reward noise (mu)")
     p.add_argument("--noise-std", type=float, default=0.0, help="standard deviation of the reward noise (sigma)")
     p.add_argument("--robust", action="store_true", help="median of 100 noisy readings (eq. 14-15)")
@@ -105,6 +112,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             backend=args.backend,
             asynchronous=args.asynchronous,
             lr_schedule=args.lr_schedule,
+            schedule_timesteps=args.schedule_timesteps,
             noise_mean=args.noise_mean,
             noise_std=args.noise_std,
             robust=args.robust,

@@ -37,8 +37,10 @@ PACKAGES = ("sb3-qtransformer", "stable-baselines3", "torch", "gymnasium", "meta
 @dataclass
 class RunConfig:
     """What one run trains. ``hyperparams`` are ``QTransformer`` keyword arguments, applied on top of
-    the protocol's (``sb3_qtransformer.protocols``). ``timesteps`` and ``eval_freq`` count the protocol's
-    way: SB3 timesteps of all agents for ``default``, raw env steps of one agent for ``paper``."""
+    the protocol's (``sb3_qtransformer.protocols``). ``timesteps``, ``eval_freq`` and ``schedule_timesteps``
+    count the protocol's way: SB3 timesteps of all agents for ``default``, raw env steps of one agent for
+    ``paper``. ``schedule_timesteps`` (default: ``timesteps``) is the T that ``lr_schedule`` is laid out for;
+    a larger one runs the start of a longer run's schedule."""
 
     task: str = "door-unlock-v3"
     protocol: str = "default"
@@ -46,6 +48,7 @@ class RunConfig:
     backend: str = "subproc"
     asynchronous: bool = False
     lr_schedule: str | None = None
+    schedule_timesteps: int | None = None
     noise_mean: float = 0.0
     noise_std: float = 0.0
     robust: bool = False
@@ -66,6 +69,12 @@ class RunConfig:
             raise ValueError("asynchronous agents need backend='ray' (--backend ray --async)")
         if self.lr_schedule is not None:
             check_schedule_name(self.lr_schedule)
+        if self.schedule_timesteps is not None and (
+            int(self.schedule_timesteps) != self.schedule_timesteps or self.schedule_timesteps < self.timesteps
+        ):
+            raise ValueError(
+                f"schedule_timesteps must be an integer >= timesteps ({self.timesteps}), got {self.schedule_timesteps}"
+            )
         for name in ("agents", "timesteps", "eval_freq", "eval_episodes", "n_samples"):
             value = getattr(self, name)
             if int(value) != value or value < 1:
@@ -219,7 +228,10 @@ def train_run(
         )
         callbacks: list[BaseCallback] = [evaluation]
         if config.lr_schedule is not None:
-            callbacks.append(LRScheduleCallback(config.lr_schedule, n_agents=config.agents))
+            schedule_timesteps = protocol.sb3_timesteps(config.schedule_timesteps or config.timesteps, config.agents)
+            callbacks.append(
+                LRScheduleCallback(config.lr_schedule, n_agents=config.agents, schedule_timesteps=schedule_timesteps)
+            )
         if progress_bar:
             callbacks.append(EvalProgressBar(evaluation))
         start_step, start = model.num_timesteps, time.perf_counter()

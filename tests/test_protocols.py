@@ -127,3 +127,28 @@ def test_paper_run_counts_per_agent_env_steps(tmp_path):
     assert summary["steps"] == 400 and summary["timesteps"] == 800 and summary["protocol"] == "paper"
     model = QTransformer.load(tmp_path / "run" / "model.zip")
     assert model.batch_size == 32 and model.learning_starts == 200 and model.n_envs == 4
+
+
+@pytest.mark.parametrize("schedule_timesteps, final_multiplier", [(None, 0.0), (1200, 2 / 3)])
+def test_schedule_timesteps_count_per_agent_env_steps(tmp_path, schedule_timesteps, final_multiplier):
+    """400 env steps of a linear schedule laid out for 1,200 end at 2/3 of the base rate, not at 0."""
+    config = RunConfig(
+        task="reach-v3",
+        protocol="paper",
+        agents=2,
+        lr_schedule="linear",
+        timesteps=400,
+        schedule_timesteps=schedule_timesteps,
+        eval_freq=400,
+        eval_episodes=1,
+        hyperparams={"learning_starts": 50, "batch_size": 8, "policy_kwargs": SMALL_POLICY},
+    )
+    train_run(config, tmp_path / "run")
+    model = QTransformer.load(tmp_path / "run" / "model.zip")
+    base = PAPER.algo_kwargs(2)["learning_rate"]  # the base rate divided by n = 2
+    assert model.policy.optimizer.param_groups[0]["lr"] == pytest.approx(base * final_multiplier, abs=base * 0.02)
+
+
+def test_schedule_timesteps_shorter_than_the_run_are_refused():
+    with pytest.raises(ValueError, match="schedule_timesteps"):
+        RunConfig(timesteps=1000, schedule_timesteps=500)

@@ -49,6 +49,17 @@ def test_bad_names_and_arguments():
         LRScheduleCallback("exp")
     with pytest.raises(ValueError, match="n_agents"):
         lr_schedule("linear", 1e-3, 0)
+    with pytest.raises(ValueError, match="span"):
+        lr_schedule("linear", 1e-3, 1, span=0.0)
+    with pytest.raises(ValueError, match="schedule_timesteps"):
+        LRScheduleCallback("linear", schedule_timesteps=0)
+
+
+@pytest.mark.parametrize("name", SCHEDULES)
+def test_a_span_runs_the_start_of_a_longer_schedule(name):
+    """span 1/3: the end of training sits at f = 1/3 of the schedule."""
+    for f in FRACTIONS:
+        assert lr_schedule(name, 1.0, 4, span=1 / 3)(1.0 - f) == pytest.approx(expected(name, f / 3, 4))
 
 
 def test_schedule_is_picklable_and_usable_as_learning_rate():
@@ -81,6 +92,18 @@ def test_callback_changes_optimizer_lr_over_a_run():
     assert np.allclose(recorder.rates, 1e-3 * np.maximum(1 - 4 * t / 800, 0))
     assert recorder.rates[-1] == 0.0 and recorder.rates[10] > 0  # it really decays to 0 (at t = T / n)
     assert model.logger.name_to_value["train/learning_rate"] == 0.0
+
+
+def test_callback_with_schedule_timesteps_runs_the_start_of_a_longer_schedule():
+    env = make_vec_env("Pendulum-v1", n_envs=4)
+    model = QTransformer("MlpPolicy", env, learning_rate=1e-3, **SMALL)
+    recorder = RecordLR(lambda m: m.policy.optimizer)
+    model.learn(800, callback=[LRScheduleCallback("linear_n", schedule_timesteps=3200), recorder])
+    t = 4 * np.arange(len(recorder.rates))
+    assert np.allclose(recorder.rates, 1e-3 * np.maximum(1 - 4 * t / 3200, 0))
+    assert recorder.rates[-1] > 0  # linear_n reaches 0 at T / n = 800 only when T is the training's own
+    with pytest.raises(ValueError, match="schedule_timesteps"):  # shorter than the training: refused
+        model.learn(800, callback=LRScheduleCallback("linear", schedule_timesteps=400))
 
 
 def test_callback_works_for_sac():

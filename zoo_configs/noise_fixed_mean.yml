@@ -26,7 +26,7 @@ budgets:
     protocol: paper-small  # the paper protocol with the width-64 network (protocols.py)
     grid: {noise_std: [1.0, 10.0]}
     timesteps: 100000
-    seeds: 1
+    seeds: 3
     eval_freq: 10000
     eval_episodes: 10
   paper:                 # section 6: 1 agent, 600,000 env steps

@@ -45,7 +45,7 @@ study:
         - 1.0
         - 10.0
       timesteps: 100000
-      seeds: 1
+      seeds: 3
       eval_freq: 10000
       eval_episodes: 10
     paper:
