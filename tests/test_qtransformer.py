@@ -181,6 +181,50 @@ def test_exploration_rate_decays_linearly():
     assert model.exploration_rate == pytest.approx(0.55)
 
 
+def run_lengths(actions: np.ndarray) -> np.ndarray:
+    """Lengths of the runs of identical consecutive actions."""
+    changes = np.flatnonzero(np.any(actions[1:] != actions[:-1], axis=1)) + 1
+    return np.diff(np.concatenate([[0], changes, [len(actions)]]))
+
+
+@pytest.mark.parametrize("ez_greedy", [None, 2.0])
+def test_ez_greedy_holds_each_random_action_for_a_zeta_duration(ez_greedy):
+    env = gym.make("Pendulum-v1")
+    kwargs = {**SMALL, "learning_starts": 0, "policy_kwargs": {**SMALL["policy_kwargs"], "n_bins": 256}}
+    model = QTransformer("MlpPolicy", env, ez_greedy=ez_greedy, seed=0, **kwargs)
+    model.learn(1)  # sets up the env and _last_obs
+    model.exploration_rate = 1.0  # every step explores: each run of one action is one hold
+    np.random.seed(0)
+    actions = np.concatenate([model._sample_action(0, None, 1)[0] for _ in range(3000)])
+    lengths = run_lengths(actions)
+    if ez_greedy is None:  # epsilon-greedy: a new random action every step (256 bins: rare repeats by chance)
+        assert lengths.mean() < 1.05
+        return
+    # zeta(2): P(n = 1) = 1 / zeta(2) = 6 / pi^2, P(n = 2) a quarter of that; the cap at 100 steps
+    assert abs((lengths == 1).mean() - 6 / np.pi**2) < 0.05 and abs((lengths == 2).mean() - 1.5 / np.pi**2) < 0.04
+    assert lengths.max() <= 100 and 2.5 < lengths.mean() < 5
+    model._store_transition(model.replay_buffer, actions[-1:], model._last_obs, np.zeros(1), np.ones(1, bool), [{}])
+    assert model._hold_left[0] == 0  # an episode's end ends the hold
+
+
+def test_ez_greedy_learns_with_several_envs_and_survives_save_load(tmp_path):
+    from stable_baselines3.common.env_util import make_vec_env
+
+    model = QTransformer("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=3), ez_greedy=2.0, **SMALL)
+    model.learn(300)
+    assert model._hold_left.shape == (3,) and model.replay_buffer.size() == 100
+    model.save(tmp_path / "model")
+    loaded = QTransformer.load(tmp_path / "model", env=make_vec_env("Pendulum-v1", n_envs=2))
+    assert loaded.ez_greedy == 2.0 and loaded._hold_left is None  # holds are rollout state, not saved
+    loaded.learn(100)
+    assert loaded._hold_left.shape == (2,)
+
+
+def test_ez_greedy_needs_a_zeta_exponent_above_1():
+    with pytest.raises(ValueError, match="ez_greedy"):
+        make_model(ez_greedy=1.0)
+
+
 def test_deterministic_predict_never_explores():
     model = make_model()
     model.exploration_rate = 1.0

@@ -32,6 +32,9 @@ REGULARIZERS = ("cql", "min_value", "none")
 BACKUPS = ("max", "soft")
 
 
+EZ_MAX_DURATION = 100  # longest hold of a random action under ez_greedy, in steps
+
+
 def check_rewards(rewards: np.ndarray) -> None:
     """Refuse a NaN or infinite reward before it reaches the replay buffer (it would make a NaN model)."""
     if not np.isfinite(rewards).all():
@@ -113,6 +116,10 @@ class QTransformer(OffPolicyAlgorithm):
     :param exploration_fraction: fraction of training over which epsilon decays linearly (eq. 2)
     :param exploration_initial_eps: initial probability of a random action
     :param exploration_final_eps: final probability of a random action
+    :param ez_greedy: mu of εz-greedy exploration (Dabney et al., 2021): an agent that explores holds its
+        random action for n ~ zeta(mu) steps (n <= 100, ended by the episode's end), so that exploring moves
+        the arm somewhere rather than jittering in place; mu = 2 as in that paper. ``None``: epsilon-greedy,
+        one random step at a time
     :param td_loss: "mse" (eq. 6) or "huber"
     :param regularizer: conservative term: "cql" (eq. 7, logsumexp over bins minus the dataset bin),
         "min_value" (Q-Transformer's original: push non-dataset bins towards ``min_q_value``) or "none"
@@ -173,6 +180,7 @@ class QTransformer(OffPolicyAlgorithm):
         exploration_fraction: float = 0.1,
         exploration_initial_eps: float = 1.0,
         exploration_final_eps: float = 0.05,
+        ez_greedy: float | None = None,
         td_loss: str = "huber",
         regularizer: str = "cql",
         eta: float = 0.0,
@@ -212,6 +220,8 @@ class QTransformer(OffPolicyAlgorithm):
             raise ValueError(f"eta must be >= 0, got {eta}")
         if isinstance(action_noise, (int, float)) and not action_noise >= 0:
             raise ValueError(f"action_noise as a float is a standard deviation and must be >= 0, got {action_noise}")
+        if ez_greedy is not None and not ez_greedy > 1:
+            raise ValueError(f"ez_greedy is the exponent mu of a zeta distribution and must be > 1, got {ez_greedy}")
         if target_update_interval < 1:
             raise ValueError(f"target_update_interval must be >= 1, got {target_update_interval}")
         if not isinstance(env, str) and env is not None:
@@ -247,6 +257,9 @@ class QTransformer(OffPolicyAlgorithm):
         self.exploration_initial_eps = exploration_initial_eps
         self.exploration_final_eps = exploration_final_eps
         self.exploration_fraction = exploration_fraction
+        self.ez_greedy = ez_greedy
+        self._hold_left: np.ndarray | None = None  # per env: steps its held random action has left (ez_greedy)
+        self._held_action: np.ndarray | None = None  # per env: that action, scaled to [-1, 1]
         self.target_update_interval = target_update_interval
         self.td_loss = td_loss
         self.regularizer = regularizer
@@ -396,6 +409,32 @@ class QTransformer(OffPolicyAlgorithm):
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
         check_rewards(reward)  # here, on the host: train() then needs no device sync to check them
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+        if self._hold_left is not None:
+            self._hold_left[dones] = 0  # a held random action ends with its episode
+
+    def _sample_action(self, learning_starts: int, action_noise=None, n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """SB3's, with ``ez_greedy``: an env that starts exploring draws a random action and a duration
+        n ~ zeta(mu), and plays that action for n steps; the other envs act greedily."""
+        if self.ez_greedy is None or self.num_timesteps < learning_starts:
+            return super()._sample_action(learning_starts, action_noise, n_envs)
+        if self._hold_left is None or len(self._hold_left) != n_envs:
+            self._hold_left = np.zeros(n_envs, dtype=np.int64)
+            self._held_action = np.zeros((n_envs, *self.action_space.shape), dtype=np.float32)
+        assert self._held_action is not None
+        starts = (self._hold_left == 0) & (np.random.rand(n_envs) < self.exploration_rate)
+        if starts.any():
+            self._hold_left[starts] = np.minimum(np.random.zipf(self.ez_greedy, int(starts.sum())), EZ_MAX_DURATION)
+            self._held_action[starts] = self.policy.scale_action(self._random_actions(int(starts.sum())))
+        holding = self._hold_left > 0
+        rate, self.exploration_rate = self.exploration_rate, 0.0  # the others: greedy (or soft) actions
+        try:
+            action, buffer_action = super()._sample_action(learning_starts, action_noise, n_envs)
+        finally:
+            self.exploration_rate = rate
+        buffer_action[holding] = self._held_action[holding]
+        action[holding] = self.policy.unscale_action(self._held_action[holding])
+        self._hold_left[holding] -= 1
+        return action, buffer_action
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self.policy.set_training_mode(True)
@@ -535,7 +574,7 @@ class QTransformer(OffPolicyAlgorithm):
         )
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "q_net", "q_net_target"]
+        return [*super()._excluded_save_params(), "q_net", "q_net_target", "_hold_left", "_held_action"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         if self.ent_coef_optimizer is not None:
