@@ -145,7 +145,7 @@ def test_schedule_timesteps_count_per_agent_env_steps(tmp_path, schedule_timeste
     )
     train_run(config, tmp_path / "run")
     model = QTransformer.load(tmp_path / "run" / "model.zip")
-    base = PAPER.algo_kwargs(2)["learning_rate"]  # the base rate divided by n = 2
+    base = PAPER.algo_kwargs(2)["learning_rate"]  # the protocol's base rate for 2 agents
     assert model.policy.optimizer.param_groups[0]["lr"] == pytest.approx(base * final_multiplier, abs=base * 0.02)
 
 
