@@ -29,8 +29,8 @@ budgets:
     eval_freq: 10000
     eval_episodes: 10
   paper-start:           # the first 100k of the paper's runs: the schedules laid out for its T = 300k, so at
-    protocol: paper-small  # each x the LR is the paper's; the rest as `learning`. 4 agents first (1 agent: to add)
-    grid: {lr_schedule: [linear, log_curve], agents: [4]}
+    protocol: paper-small  # each x the LR is the paper's; the rest as `learning`
+    grid: {lr_schedule: [linear, log_curve], agents: [1, 4]}
     timesteps: 100000
     schedule_timesteps: 300000
     seeds: 1
