@@ -59,6 +59,7 @@ study:
         - linear
         - log_curve
         agents:
+        - 1
         - 4
       timesteps: 100000
       schedule_timesteps: 300000
