@@ -9,7 +9,8 @@
 - Update time at batch 256 / 512 / 2048 for the default and the paper's network (``--protocol paper``
   kwargs), fp32 vs bf16 autocast, against the update as it was when issue 9 was filed (fp32, one
   output per bin, within-step maxima from a forward pass of the target network) and the old path
-  (the same with the smooth-bin basis), with this machine's fp32 and bf16 matmul peaks.
+  (the same with the smooth-bin basis), both with torch's per-tensor Adam loop (the current default is
+  the fused Adam step), with this machine's fp32 and bf16 matmul peaks.
 
     python benchmarks/speed.py --threads 1
 """
@@ -63,9 +64,14 @@ def time_train(model, n: int = 50) -> float:
     return (time.perf_counter() - start) / n
 
 
+LOOP_ADAM = {"optimizer_kwargs": {"fused": False}}  # torch's per-tensor Adam, as when issue 9 was filed
 UPDATE_PATHS = {  # name: (QTransformer kwargs, policy kwargs); the first is the baseline of the ratios
-    "issue-9 (per-bin, target maxima)": ({"same_step_target": "target"}, {"precision": "fp32", "bin_basis": None}),
-    "old (fp32, target-net maxima)": ({"same_step_target": "target"}, {"precision": "fp32"}),
+    "issue-9 (per-bin, target maxima)": (
+        {"same_step_target": "target"},
+        {"precision": "fp32", "bin_basis": None, **LOOP_ADAM},
+    ),
+    "old (fp32, target-net maxima)": ({"same_step_target": "target"}, {"precision": "fp32", **LOOP_ADAM}),
+    "fp32, loop Adam": ({}, {"precision": "fp32", **LOOP_ADAM}),
     "fp32": ({}, {"precision": "fp32"}),
     "bf16": ({}, {"precision": "bf16"}),
 }
@@ -80,7 +86,9 @@ def update_table(batches: tuple[int, ...] = (256, 512, 2048)) -> None:
         times: dict[str, dict[int, float]] = {}
         for name, (algo_kwargs, policy_kwargs) in UPDATE_PATHS.items():
             kwargs = {**base, **algo_kwargs, "learning_starts": 0}
-            kwargs["policy_kwargs"] = {**base.get("policy_kwargs", {}), **policy_kwargs}
+            base_policy = base.get("policy_kwargs", {})
+            optimizer_kwargs = {**base_policy.get("optimizer_kwargs", {}), **policy_kwargs.get("optimizer_kwargs", {})}
+            kwargs["policy_kwargs"] = {**base_policy, **policy_kwargs, "optimizer_kwargs": optimizer_kwargs}
             model = QTransformer("MlpPolicy", env, seed=0, **kwargs)
             model.learn(300)
             times[name] = {}

@@ -130,3 +130,11 @@ def test_compile_failure_falls_back_to_eager(monkeypatch):
     with th.inference_mode():
         assert th.equal(bins, model.q_net._greedy_bins(obs))
     assert not model.q_net.compile_decode  # eager from now on
+
+
+def test_adam_is_fused_by_default_and_user_choices_stand():
+    assert QTransformer("MlpPolicy", _SmallEnv()).policy.optimizer.defaults["fused"]
+    looped = QTransformer("MlpPolicy", _SmallEnv(), policy_kwargs={"optimizer_kwargs": {"foreach": False}})
+    assert not looped.policy.optimizer.defaults["fused"] and looped.policy.optimizer.defaults["foreach"] is False
+    sgd = QTransformer("MlpPolicy", _SmallEnv(), policy_kwargs={"optimizer_class": th.optim.SGD})
+    assert "fused" not in sgd.policy.optimizer_kwargs and not sgd.policy.optimizer.defaults.get("fused")

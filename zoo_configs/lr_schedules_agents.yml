@@ -33,7 +33,7 @@ budgets:
     grid: {lr_schedule: [linear, log_curve], agents: [1, 4]}
     timesteps: 100000
     schedule_timesteps: 300000
-    seeds: 1
+    seeds: 3
     eval_freq: 10000
     eval_episodes: 10
   paper:                 # section 5: T = 300,000, 6 seeds

@@ -50,6 +50,17 @@ def rbf_basis(n_bins: int, n_basis: int) -> th.Tensor:
     return bumps / bumps.sum(dim=1, keepdim=True)
 
 
+def fused_if_supported(optimizer_class: type[th.optim.Optimizer], kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``kwargs`` with ``fused=True`` for Adam/AdamW unless the user chose ``fused`` or ``foreach``.
+
+    The fused step updates all parameters in one kernel: about 4x faster than the per-tensor loop
+    on CPU for this network's 44 small tensors (docs/benchmarks.md).
+    """
+    if optimizer_class in (th.optim.Adam, th.optim.AdamW) and not {"fused", "foreach"} & kwargs.keys():
+        return {**kwargs, "fused": True}
+    return kwargs
+
+
 def bins_to_actions(bins: th.Tensor, n_bins: int) -> th.Tensor:
     """Centre of each bin, in [-1, 1]: ``-1 + (2k + 1) / K``.
 
@@ -479,7 +490,7 @@ class QTransformerPolicy(BasePolicy):
         self.q_net_target.set_training_mode(False)
         self.q_net_target.requires_grad_(False)
         self.optimizer = self.optimizer_class(  # type: ignore[call-arg]
-            self.q_net.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
+            self.q_net.parameters(), lr=lr_schedule(1), **fused_if_supported(self.optimizer_class, self.optimizer_kwargs)
         )
 
     def make_q_net(self) -> QTransformerNetwork:
