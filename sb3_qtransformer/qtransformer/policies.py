@@ -489,9 +489,8 @@ class QTransformerPolicy(BasePolicy):
         self.q_net_target.load_state_dict(self.q_net.state_dict())
         self.q_net_target.set_training_mode(False)
         self.q_net_target.requires_grad_(False)
-        self.optimizer = self.optimizer_class(  # type: ignore[call-arg]
-            self.q_net.parameters(), lr=lr_schedule(1), **fused_if_supported(self.optimizer_class, self.optimizer_kwargs)
-        )
+        optimizer_kwargs = fused_if_supported(self.optimizer_class, self.optimizer_kwargs)
+        self.optimizer = self.optimizer_class(self.q_net.parameters(), lr=lr_schedule(1), **optimizer_kwargs)  # type: ignore[call-arg]
 
     def make_q_net(self) -> QTransformerNetwork:
         net_args = self._update_features_extractor(self.net_args, features_extractor=None)
