@@ -2,7 +2,8 @@
 
 - ``learn()`` env steps/s on door-unlock-v3, one process, same batch size (256), same update ratio
   (1 gradient step per env step) and same ``learning_starts``; median of ``--repeats`` alternating
-  rounds, and the ratio QT / SAC.
+  rounds, and the ratio QT / SAC, with the greedy decode eager (as in the first 20k steps) and
+  compiled (as `compile_decode="auto"` after them).
 - FLOPs of one QTransformer update (counted by ``torch.utils.flop_counter``), its achieved GFLOP/s,
   and this machine's fp32 matmul peak measured with the same number of threads.
 - ``predict`` latency (deterministic) at batch 1 and at a batch of n agents, median over calls.
@@ -32,8 +33,8 @@ from sb3_qtransformer.protocols import get_protocol
 COMMON = {"batch_size": 256, "train_freq": 1, "gradient_steps": 1, "learning_starts": 1000}
 
 
-def make(algo, seed=0):
-    return algo("MlpPolicy", make_agents("door-unlock-v3", 1, seed=seed), seed=seed, **COMMON)
+def make(algo, seed=0, **kwargs):
+    return algo("MlpPolicy", make_agents("door-unlock-v3", 1, seed=seed), seed=seed, **COMMON, **kwargs)
 
 
 def learn_speed(model, steps: int) -> float:
@@ -117,7 +118,9 @@ def latency_ms(model, obs: np.ndarray, n: int = 300) -> float:
 def predict_table(qt, sac) -> None:
     """Deterministic predict latency of QT (eager, and with ``compile_decode``) and SAC, same weights."""
     compiled = QTransformer("MlpPolicy", qt.env, seed=0, **{**COMMON, "policy_kwargs": {"compile_decode": True}})
-    compiled.policy.load_state_dict(qt.policy.state_dict())
+    eager = QTransformer("MlpPolicy", qt.env, seed=0, **{**COMMON, "policy_kwargs": {"compile_decode": False}})
+    for model in (compiled, eager):
+        model.policy.load_state_dict(qt.policy.state_dict())
     print("\n## predict latency, deterministic (median ms); compiled = policy_kwargs compile_decode=True")
     obs_space = qt.observation_space
     for batch in (1, 4, 11):
@@ -125,7 +128,7 @@ def predict_table(qt, sac) -> None:
         start = time.perf_counter()
         compiled.predict(obs, deterministic=True)  # compiles for this batch size
         compile_s = time.perf_counter() - start
-        qt_ms, compiled_ms, sac_ms = latency_ms(qt, obs), latency_ms(compiled, obs), latency_ms(sac, obs)
+        qt_ms, compiled_ms, sac_ms = latency_ms(eager, obs), latency_ms(compiled, obs), latency_ms(sac, obs)
         print(
             f"batch {batch:2d}: QT {qt_ms:.3f} ms ({qt_ms / sac_ms:.2f}x SAC), compiled {compiled_ms:.3f} ms "
             f"({compiled_ms / sac_ms:.2f}x SAC, compiled in {compile_s:.0f} s), SAC {sac_ms:.3f} ms"
@@ -147,7 +150,11 @@ def main() -> None:
         update_table()
         return
 
-    models = {"qtransformer": make(QTransformer), "sac": make(SAC)}
+    models = {
+        "qtransformer": make(QTransformer),  # compile_decode="auto": eager for the first 20k decodes
+        "qt-compiled": make(QTransformer, policy_kwargs={"compile_decode": True}),  # as "auto" after them
+        "sac": make(SAC),
+    }
     if args.predict_only:
         predict_table(models["qtransformer"], models["sac"])
         return
@@ -161,11 +168,12 @@ def main() -> None:
     print("\n## learn() env steps/s, door-unlock-v3, batch 256, 1 update per step (median of rounds)")
     for name, values in speeds.items():
         print(f"{name:13s} {median[name]:7.1f}   rounds: {', '.join(f'{v:.1f}' for v in values)}")
-    print(f"ratio QT/SAC  {median['qtransformer'] / median['sac']:.2f}")
+    print(f"ratio QT/SAC  {median['qtransformer'] / median['sac']:.2f} (decode eager, the first 20k steps)")
+    print(f"ratio QT/SAC  {median['qt-compiled'] / median['sac']:.2f} (decode compiled: 'auto' after 20k)")
 
     qt = models["qtransformer"]
     flops = update_flops(qt)
-    seconds = {name: time_train(model) for name, model in models.items()}
+    seconds = {name: time_train(models[name]) for name in ("qtransformer", "sac")}
     peak = matmul_peak()
     print("\n## update step")
     print(f"QT FLOPs per update: {flops / 1e9:.3f} GFLOP; {seconds['qtransformer'] * 1e3:.1f} ms per update")

@@ -138,3 +138,34 @@ def test_adam_is_fused_by_default_and_user_choices_stand():
     assert not looped.policy.optimizer.defaults["fused"] and looped.policy.optimizer.defaults["foreach"] is False
     sgd = QTransformer("MlpPolicy", _SmallEnv(), policy_kwargs={"optimizer_class": th.optim.SGD})
     assert "fused" not in sgd.policy.optimizer_kwargs and not sgd.policy.optimizer.defaults.get("fused")
+
+
+def test_compile_decode_auto_compiles_a_batch_size_after_its_eager_decodes(monkeypatch):
+    import sb3_qtransformer.qtransformer.policies as policies
+
+    compiled_calls = []
+
+    def recording_compile(fn, **kwargs):  # stands in for torch.compile: runs eagerly, records each call
+        def run(obs):
+            compiled_calls.append(len(obs))
+            return fn(obs)
+
+        return run
+
+    monkeypatch.setattr(policies, "COMPILE_DECODE_AFTER", 3)
+    monkeypatch.setattr(th, "compile", recording_compile)
+    model = QTransformer("MlpPolicy", _SmallEnv(), policy_kwargs={"n_bins": 32}, seed=1)
+    assert model.q_net.compile_decode == "auto"
+    one, four = th.randn(1, 7), th.randn(4, 7)
+    for _ in range(3):
+        model.q_net.greedy_bins(one)
+        model.q_net.greedy_bins(four)
+    assert compiled_calls == []  # 3 eager decodes of each batch size
+    bins = model.q_net.greedy_bins(one)
+    assert compiled_calls == [1]  # the 4th of batch 1 is compiled, batch 4 not yet
+    with th.inference_mode():
+        assert th.equal(bins, model.q_net._greedy_bins(one))
+    model.q_net.greedy_bins(four)
+    assert compiled_calls == [1, 4]
+    with pytest.raises(ValueError, match="compile_decode must be True, False or 'auto'"):
+        QTransformer("MlpPolicy", _SmallEnv(), policy_kwargs={"compile_decode": "yes"})

@@ -20,6 +20,10 @@ from sb3_qtransformer.qtransformer.precision import BF16_MIN_DECODE_BATCH, autoc
 
 KVCache = list[tuple[th.Tensor, th.Tensor]]
 ACT_ON = ("min", "mean")  # how the greedy decode combines twin Q-heads
+# compile_decode="auto": eager decodes of one batch size before it is compiled. On the 2-core CPU here the
+# compile takes 9 s (30 s with a cold inductor cache) and saves 0.5-0.7 ms per decode at batch 1, so it
+# pays back 15k-60k decodes later: runs of 20k steps or fewer never compile.
+COMPILE_DECODE_AFTER = 20_000
 
 
 # ---------------------------------------------------------------------------------------------
@@ -48,6 +52,20 @@ def rbf_basis(n_bins: int, n_basis: int) -> th.Tensor:
     bumps = th.exp(-0.5 * ((bins[:, None] - centres[None, :]) / width) ** 2)  # (K, M)
     bumps = bumps.masked_fill(bumps < 1e-6, 0.0)  # no denormal floats: CPU matmuls over them run ~10x slower
     return bumps / bumps.sum(dim=1, keepdim=True)
+
+
+def batch_size(obs: PyTorchObs) -> int:
+    """Number of observations in a (dict) batch."""
+    return len(next(iter(obs.values()))) if isinstance(obs, dict) else len(obs)
+
+
+def check_compile_decode(compile_decode: bool | str) -> bool | str:
+    """``compile_decode`` validated: True, False or "auto"."""
+    if isinstance(compile_decode, str) and compile_decode == "auto":
+        return "auto"
+    if isinstance(compile_decode, (bool, np.bool_)):
+        return bool(compile_decode)
+    raise ValueError(f"compile_decode must be True, False or 'auto', got {compile_decode!r}")
 
 
 def fused_if_supported(optimizer_class: type[th.optim.Optimizer], kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -155,8 +173,9 @@ class QTransformerNetwork(BasePolicy):
         basis functions per dimension, interpolated across the bins (``rbf_basis``) for both the Q-values
         and the action tokens, so neighbouring bins share what they learn
     :param precision: "auto" (bf16 autocast where the hardware runs it fast), "bf16" or "fp32"
-    :param compile_decode: ``torch.compile`` the greedy decode (one graph for all dimensions; compiled
-        on the first call for each batch size, eager if compiling fails)
+    :param compile_decode: ``torch.compile`` the greedy decode (one graph for all dimensions; eager if
+        compiling fails): ``True``: on the first call for each batch size; ``"auto"``: once a batch size has
+        been decoded ``COMPILE_DECODE_AFTER`` times eagerly, so only long runs pay the compile; ``False``: never
     :param act_on: twin heads only: the greedy decode's argmax is over their "min" (the targets' value)
         or their "mean" (the seed code's: half the variance of one head's fitting error)
     :param normalize_images: as in SB3
@@ -182,7 +201,7 @@ class QTransformerNetwork(BasePolicy):
         advantage_scale: float = 1.0,
         bin_basis: int | None = 32,
         precision: str = "auto",
-        compile_decode: bool = False,
+        compile_decode: bool | str = "auto",
         act_on: str = "min",
         normalize_images: bool = True,
     ):
@@ -193,8 +212,9 @@ class QTransformerNetwork(BasePolicy):
             raise ValueError(f"Unknown act_on {act_on!r}; choose one of {ACT_ON}")
         self.act_on = act_on
         self.precision = check_precision(precision)
-        self.compile_decode = bool(compile_decode)
+        self.compile_decode = check_compile_decode(compile_decode)
         self._compiled_decode: Any = None
+        self._eager_decodes: dict[int, int] = {}  # batch size -> eager greedy decodes so far ("auto")
         self.n_dims = int(np.prod(action_space.shape))
         self.n_bins = n_bins
         self.n_q_heads = n_q_heads
@@ -321,9 +341,16 @@ class QTransformerNetwork(BasePolicy):
         :return: bins (B, N)
         """
         with th.inference_mode():
-            if self.compile_decode and temperature is None:
+            if temperature is None and self._compiled_now(batch_size(obs)):
                 return self._decode_compiled(obs)
             return self._greedy_bins(obs, temperature)
+
+    def _compiled_now(self, batch: int) -> bool:
+        """Whether this greedy decode runs compiled (``compile_decode``); counts eager ones under "auto"."""
+        if self.compile_decode != "auto":
+            return bool(self.compile_decode)
+        self._eager_decodes[batch] = self._eager_decodes.get(batch, 0) + 1
+        return self._eager_decodes[batch] > COMPILE_DECODE_AFTER
 
     def _decode_compiled(self, obs: PyTorchObs) -> th.Tensor:
         if self._compiled_decode is None:
@@ -340,8 +367,8 @@ class QTransformerNetwork(BasePolicy):
             return self._greedy_bins(obs)
 
     def _greedy_bins(self, obs: PyTorchObs, temperature: float | None = None) -> th.Tensor:
-        batch = len(next(iter(obs.values()))) if isinstance(obs, dict) else len(obs)
-        bf16 = self.bf16() and batch >= BF16_MIN_DECODE_BATCH  # one-token steps: casts cost more than they save
+        # one-token steps: casts cost more than they save
+        bf16 = self.bf16() and batch_size(obs) >= BF16_MIN_DECODE_BATCH
         device = self.position_embedding.device
         with autocast(bf16, device):
             tokens = self.state_token(obs)  # (B, 1, D)
@@ -404,8 +431,10 @@ class QTransformerPolicy(BasePolicy):
     :param bin_basis: ``None`` (a Q-value per bin) or the number of smooth basis functions per dimension
     :param precision: "auto" (bf16 autocast for the transformer where the hardware runs it fast: AMX or
         AVX512-BF16 CPUs, CUDA GPUs with bf16), "bf16", or "fp32" (off)
-    :param compile_decode: ``torch.compile`` the greedy decode (``predict``): about 3.5x faster at batch 1
-        on CPU once compiled (1.6x SAC's latency, see docs/benchmarks.md), after a compile of 7-17 s per batch size
+    :param compile_decode: ``torch.compile`` the greedy decode (``predict``): about 3x faster at batch 1
+        on CPU once compiled (1.6x SAC's latency, see docs/benchmarks.md), after a compile of 7-17 s per batch
+        size. ``"auto"`` (default): compile a batch size after ``COMPILE_DECODE_AFTER`` eager decodes of it;
+        ``True``: at once; ``False``: never
     :param act_on: "min" or "mean" of the twin Q-heads for the greedy argmax (targets always use the min)
     :param features_extractor_class: SB3 features extractor class
     :param features_extractor_kwargs: its keyword arguments
@@ -435,7 +464,7 @@ class QTransformerPolicy(BasePolicy):
         advantage_scale: float = 1.0,
         bin_basis: int | None = 32,
         precision: str = "auto",
-        compile_decode: bool = False,
+        compile_decode: bool | str = "auto",
         act_on: str = "min",
         features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
         features_extractor_kwargs: dict[str, Any] | None = None,
@@ -477,7 +506,7 @@ class QTransformerPolicy(BasePolicy):
             "advantage_scale": advantage_scale,
             "bin_basis": bin_basis,
             "precision": check_precision(precision),
-            "compile_decode": bool(compile_decode),
+            "compile_decode": check_compile_decode(compile_decode),
             "act_on": act_on,
             "normalize_images": normalize_images,
         }
