@@ -142,6 +142,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--updates-only", action="store_true", help="only the update-time tables")
     parser.add_argument("--predict-only", action="store_true", help="only the predict latency table")
+    parser.add_argument("--learn-only", action="store_true", help="only the learn() env steps/s table")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     print(f"machine: {platform.processor() or platform.machine()}, torch {th.__version__}, threads {args.threads}")
@@ -170,6 +171,8 @@ def main() -> None:
         print(f"{name:13s} {median[name]:7.1f}   rounds: {', '.join(f'{v:.1f}' for v in values)}")
     print(f"ratio QT/SAC  {median['qtransformer'] / median['sac']:.2f} (decode eager, the first 20k steps)")
     print(f"ratio QT/SAC  {median['qt-compiled'] / median['sac']:.2f} (decode compiled: 'auto' after 20k)")
+    if args.learn_only:
+        return
 
     qt = models["qtransformer"]
     flops = update_flops(qt)

@@ -213,3 +213,24 @@ def test_real_smoke_study_end_to_end(tmp_path, capsys):
     assert "all 8 runs already done" in capsys.readouterr().out
     assert main(["study", "report", str(out)]) == 0
     assert (out / "curves.png").exists() and len(pd.read_csv(out / "auc.csv")) == 8
+
+
+def test_a_second_invocation_leaves_a_live_workers_run_alone(tmp_path):
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    from sb3_qtransformer.experiments.runner import _Study
+
+    config = load_study(write_config(tmp_path / "tiny.yml", {"agents": [1, 2]}))
+    out = tmp_path / "out"
+    out.mkdir()
+    study = _Study(config, "smoke", out, storage=None)
+    ended = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    for run_id, pid in (("agents-1/seed0", os.getpid()), ("agents-2/seed0", int(ended.stdout))):
+        trial = study.study.ask()  # a RUNNING trial, as a worker leaves it while it trains
+        trial.set_user_attr("run_id", run_id)
+        trial.set_user_attr("worker", f"{socket.gethostname()}:{pid}")
+    # this process is alive: its run is not retried; the ended process's run is
+    assert _Study(config, "smoke", out, storage=None).enqueue_retries(stale_running=True) == ["agents-2/seed0"]

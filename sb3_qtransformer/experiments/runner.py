@@ -49,6 +49,24 @@ def _run_dir(out: Path, cell: Cell) -> Path:
     return out / RUNS / cell.run_id
 
 
+def _worker_alive(trial: optuna.trial.FrozenTrial) -> bool:
+    """Whether the process that took ``trial`` (its ``worker`` attribute, ``host:pid``) still runs.
+
+    Only a process on this machine can be checked; one elsewhere counts as gone (a journal file is one
+    machine's queue; studies across machines use an RDB storage, whose heartbeats find dead workers).
+    """
+    host, _, pid = str(trial.user_attrs.get("worker", "")).rpartition(":")
+    if host != socket.gethostname() or not pid.isdigit():
+        return False
+    try:
+        os.kill(int(pid), 0)  # signal 0: no signal, only the check that the process exists
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # it exists, under another user
+        return True
+    return True
+
+
 def _run_of(trial: optuna.trial.FrozenTrial) -> str | None:
     """The run a trial took (a user attribute; a ``run_id`` parameter in studies begun before it was one)."""
     return trial.user_attrs.get(RUN_ID) or trial.params.get(RUN_ID)
@@ -102,7 +120,8 @@ class _Study:
         return None
 
     def enqueue_retries(self, stale_running: bool) -> list[str]:
-        """Enqueue runs that failed (or, with a private journal, were left running by a dead process)."""
+        """Enqueue runs that failed, or (``stale_running``, a private journal) were left running by a
+        process that has ended; a run that a live process on this machine is training is left to it."""
         retried = []
         for run_id, trials in self.trials_by_run().items():
             if not trials or (self.out / RUNS / run_id / "summary.json").exists():
@@ -110,9 +129,11 @@ class _Study:
             states = {t.state for t in trials}
             if optuna.trial.TrialState.WAITING in states or optuna.trial.TrialState.COMPLETE in states:
                 continue
-            if states <= {optuna.trial.TrialState.FAIL} or stale_running:
-                self.study.enqueue_trial({}, user_attrs={RUN_ID: run_id})
-                retried.append(run_id)
+            running = [t for t in trials if t.state == optuna.trial.TrialState.RUNNING]
+            if running and not (stale_running and not any(_worker_alive(t) for t in running)):
+                continue
+            self.study.enqueue_trial({}, user_attrs={RUN_ID: run_id})
+            retried.append(run_id)
         return retried
 
     def objective(self, trial: optuna.Trial) -> float:

@@ -63,7 +63,7 @@ study:
         - 4
       timesteps: 100000
       schedule_timesteps: 300000
-      seeds: 1
+      seeds: 3
       eval_freq: 10000
       eval_episodes: 10
     paper:
