@@ -169,3 +169,24 @@ def test_compile_decode_auto_compiles_a_batch_size_after_its_eager_decodes(monke
     assert compiled_calls == [1, 4]
     with pytest.raises(ValueError, match="compile_decode must be True, False or 'auto'"):
         QTransformer("MlpPolicy", _SmallEnv(), policy_kwargs={"compile_decode": "yes"})
+
+
+def test_fused_adam_updates_like_the_loop():
+    def trained(optimizer_kwargs):
+        model = QTransformer(
+            "MlpPolicy",
+            _SmallEnv(),
+            seed=3,
+            policy_kwargs={"n_bins": 16, "optimizer_kwargs": {"eps": 1e-5, "weight_decay": 1e-6, **optimizer_kwargs}},
+        )
+        before = th.cat([p.detach().flatten() for p in model.q_net.parameters()])
+        th.manual_seed(0)
+        for _ in range(5):  # the same fixed gradients for both
+            for parameter in model.q_net.parameters():
+                parameter.grad = th.randn_like(parameter)
+            model.policy.optimizer.step()
+        return before, th.cat([p.detach().flatten() for p in model.q_net.parameters()])
+
+    (start, fused), (_, loop) = trained({}), trained({"fused": False})
+    assert (fused - start).abs().max() > 1e-3  # 5 steps of 3e-4 moved the weights
+    assert th.allclose(fused, loop, rtol=0, atol=1e-6)  # the same steps, up to rounding
