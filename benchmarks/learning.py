@@ -14,6 +14,7 @@ protocol's x-axis does, QTransformer takes the protocol's hyperparameters and SA
 """
 
 import argparse
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -111,6 +112,12 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--algos", nargs="+", default=list(ALGOS), choices=list(ALGOS))
     parser.add_argument("--protocol", default="default", choices=list(PROTOCOLS))
+    parser.add_argument(
+        "--action-repeat",
+        type=int,
+        default=None,
+        help="raw env steps per decision on the protocol's episodes (reward summed); --steps still counts raw steps",
+    )
     parser.add_argument("--qt-kwargs", type=json.loads, default={}, help="QTransformer kwargs on top, as JSON")
     parser.add_argument("--eval-freq", type=int, default=5_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
@@ -124,6 +131,8 @@ def main() -> None:
         return
     th.set_num_threads(args.threads)
     protocol = get_protocol(args.protocol)
+    if args.action_repeat is not None:
+        protocol = dataclasses.replace(protocol, action_repeat=args.action_repeat, per_agent_budget=True)
     args.out.mkdir(parents=True, exist_ok=True)
     evaluation = (args.eval_freq, args.eval_episodes, args.out, protocol, args.qt_kwargs)
     for seed in args.seeds:

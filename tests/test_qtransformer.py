@@ -277,6 +277,36 @@ def test_solves_contextual_task_with_default_256_bins():
     assert q[0].argmax().item() >= 128 > q[1].argmax().item()
 
 
+# --- the double backup (double Q-learning over the twin heads) -------------------------------------
+def test_double_targets_match_hand_computed_example():
+    same_state = th.tensor([[[[0.0, 0.0], [0.0, 0.0]], [[1.0, 5.0], [2.0, 0.0]]]])  # (B=1, N=2, H=2, K=2)
+    next_state = th.tensor([[[4.0, 1.0], [0.0, 3.0]]])  # (B=1, H=2, K=2)
+    args = (None, th.zeros(1, 2, dtype=th.long), None, th.ones(1, 1), th.zeros(1, 1), 0.9)
+    double, plain = make_model(gamma=0.9, backup="double"), make_model(gamma=0.9)
+    double.q_net_target = plain.q_net_target = TableQ(same_state, next_state)
+    # dim 1: head 0 picks bin 1 (5), head 1 values it at 0; head 1 picks bin 0 (2), head 0 values it at 1
+    #        -> min(0, 1) = 0, where eq. 9's max over min([1, 5], [2, 0]) = [1, 0] gives 1
+    # dim 2: head 0 picks bin 0, head 1 values it at 0; head 1 picks bin 1, head 0 values it at 1 -> 1 + 0.9 * 0
+    assert double.compute_targets(*args)[0].tolist() == pytest.approx([0.0, 1.0])
+    assert plain.compute_targets(*args)[0].tolist() == pytest.approx([1.0, 1.0 + 0.9 * 1.0])
+
+
+def test_double_backup_needs_twin_heads():
+    with pytest.raises(ValueError, match="n_q_heads"):
+        QTransformer("MlpPolicy", "Pendulum-v1", backup="double", policy_kwargs={"n_q_heads": 1})
+
+
+def test_double_backup_solves_contextual_task_with_256_bins():
+    """With the double backup the greedy policy still gets the sign of a2 from c and a1 (256 bins)."""
+    model = QTransformer(
+        "MlpPolicy", ContextualProduct(), backup="double", learning_starts=200, exploration_final_eps=0.0, seed=0
+    )
+    model.learn(2000)
+    for context in (-1.0, 1.0):
+        action, _ = model.predict(np.array([context], np.float32), deterministic=True)
+        assert context * action[0] * action[1] > 0.5
+
+
 # --- the soft backup (soft Q-learning over bins) ---------------------------------------------------
 def soft_model(**kwargs):
     return make_model(backup="soft", exploration_initial_eps=0.0, exploration_final_eps=0.0, **kwargs)

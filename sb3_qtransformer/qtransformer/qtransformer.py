@@ -2,6 +2,7 @@
 "Scalability and Noise Resilience in Q-Transformer" (equations 1-10)."""
 
 import warnings
+from functools import partial
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -29,7 +30,7 @@ SelfQTransformer = TypeVar("SelfQTransformer", bound="QTransformer")
 TD_LOSSES = ("mse", "huber")
 SAME_STEP_TARGETS = ("online", "target")
 REGULARIZERS = ("cql", "min_value", "none")
-BACKUPS = ("max", "soft")
+BACKUPS = ("max", "soft", "double")
 
 
 EZ_MAX_DURATION = 100  # longest hold of a random action under ez_greedy, in steps
@@ -56,6 +57,21 @@ def state_value(q_values: th.Tensor, temperature: th.Tensor | None = None) -> th
     if temperature is None:
         return q_min.amax(dim=-1)
     return temperature * th.logsumexp(q_min / temperature, dim=-1)
+
+
+def double_value(q_values: th.Tensor) -> th.Tensor:
+    """Value of choosing the next bin, double Q-learning over the twin heads: each head picks its best bin,
+    the next head values it, and the lower of those values is taken.
+
+    Where the heads' fitting errors differ, the max no longer picks the bin whose error is largest
+    (van Hasselt, 2010), so rarely tried bins stop pulling the targets up.
+
+    :param q_values: (..., H, K), H >= 2
+    :return: (...)
+    """
+    best = q_values.argmax(dim=-1, keepdim=True)  # (..., H, 1): each head's own argmax
+    valued_by_next_head = q_values.roll(1, dims=-2).gather(-1, best).squeeze(-1)  # (..., H)
+    return valued_by_next_head.amin(dim=-1)
 
 
 def policy_entropy(q_values: th.Tensor, temperature: th.Tensor) -> th.Tensor:
@@ -139,7 +155,9 @@ class QTransformer(OffPolicyAlgorithm):
     :param backup: "max" (eq. 9: the max over bins) or "soft" (soft Q-learning: ``alpha * logsumexp(Q / alpha)``
         over bins for every dimension, which under the autoregressive factorisation is the soft value of the
         whole action; non-deterministic actions are then sampled from ``softmax(Q / alpha)`` dimension by
-        dimension, on top of the epsilon-greedy exploration, which you may set to 0)
+        dimension, on top of the epsilon-greedy exploration, which you may set to 0) or "double" (double
+        Q-learning over the twin heads: each head's best bin valued by the other head, the lower value taken;
+        needs ``n_q_heads >= 2``)
     :param ent_coef: alpha of ``backup="soft"``: a float, or "auto" / "auto_0.1" to learn it (initial value
         1 / 0.1) so that each dimension's policy keeps ``target_entropy``, as SAC does
     :param target_entropy: entropy per action dimension, in nats, that a learned ``ent_coef`` aims at.
@@ -327,6 +345,8 @@ class QTransformer(OffPolicyAlgorithm):
         )
         if self.backup == "soft":
             self._setup_ent_coef()
+        if self.backup == "double" and self.q_net.n_q_heads < 2:
+            raise ValueError(f"backup='double' needs policy_kwargs n_q_heads >= 2, got {self.q_net.n_q_heads}")
 
     def _setup_ent_coef(self) -> None:
         """alpha of the soft backup: a fixed tensor, or a learned log-alpha with its optimizer (as SB3's SAC)."""
@@ -374,21 +394,23 @@ class QTransformer(OffPolicyAlgorithm):
         The next state's value always comes from the target network. The within-step maxima (i < N) come
         from ``same_step_q`` (B, N, H, K) when given (the online network's detached Q-values, see
         ``same_step_target``), else from the target network too. With ``temperature`` (alpha), every max
-        over bins is the soft one of ``state_value``. ``advantage_learning`` subtracts its gap term from them.
+        over bins is the soft one of ``state_value``; with ``backup="double"`` it is ``double_value``.
+        ``advantage_learning`` subtracts its gap term from them.
         """
         with th.no_grad():
             # i < N: max over bins of dimension i+1 given the dataset's a^{1:i}
             if same_step_q is None:
                 same_step_q = self.q_net_target(observations, action_bins)  # (B, N, H, K)
-            next_dim_q_max = state_value(same_step_q[:, 1:], temperature)  # (B, N-1)
+            value = double_value if self.backup == "double" else partial(state_value, temperature=temperature)
+            next_dim_q_max = value(same_step_q[:, 1:])  # (B, N-1)
             # i = N: bootstrap from dimension 1 of the next state (needs the state token only)
             q_next_state = self.q_net_target.first_dim_q_values(next_observations)  # (B, H, K)
-            next_state_q_max = state_value(q_next_state, temperature).unsqueeze(1)  # (B, 1)
+            next_state_q_max = value(q_next_state).unsqueeze(1)  # (B, 1)
             targets = bellman_targets(next_dim_q_max, next_state_q_max, rewards, dones, discounts)
             if self.advantage_learning > 0:  # T Q(s, a) - k (V(s) - Q(s, a)), per dimension
                 index = action_bins[:, :, None, None].expand(-1, -1, same_step_q.shape[2], 1)
                 q_taken = same_step_q.gather(dim=3, index=index).squeeze(3).amin(dim=2)  # (B, N)
-                targets = targets - self.advantage_learning * (state_value(same_step_q, temperature) - q_taken)
+                targets = targets - self.advantage_learning * (value(same_step_q) - q_taken)
             return targets
 
     def conservative_loss(self, q_values: th.Tensor, action_bins: th.Tensor, q_taken: th.Tensor) -> th.Tensor:
