@@ -296,17 +296,6 @@ def test_double_backup_needs_twin_heads():
         QTransformer("MlpPolicy", "Pendulum-v1", backup="double", policy_kwargs={"n_q_heads": 1})
 
 
-def test_double_backup_solves_contextual_task_with_256_bins():
-    """With the double backup the greedy policy still gets the sign of a2 from c and a1 (256 bins)."""
-    model = QTransformer(
-        "MlpPolicy", ContextualProduct(), backup="double", learning_starts=200, exploration_final_eps=0.0, seed=0
-    )
-    model.learn(2000)
-    for context in (-1.0, 1.0):
-        action, _ = model.predict(np.array([context], np.float32), deterministic=True)
-        assert context * action[0] * action[1] > 0.5
-
-
 # --- the soft backup (soft Q-learning over bins) ---------------------------------------------------
 def soft_model(**kwargs):
     return make_model(backup="soft", exploration_initial_eps=0.0, exploration_final_eps=0.0, **kwargs)
@@ -380,10 +369,11 @@ def test_bad_soft_arguments(kwargs, match):
         QTransformer("MlpPolicy", "Pendulum-v1", **kwargs)
 
 
-def test_soft_backup_solves_contextual_task_with_256_bins():
-    """The soft backup's greedy policy still gets the sign of a2 from c and a1 (256 bins)."""
+@pytest.mark.parametrize("backup", ["soft", "double"])
+def test_other_backups_solve_contextual_task_with_256_bins(backup):
+    """With the soft or the double backup the greedy policy still gets the sign of a2 from c and a1 (256 bins)."""
     model = QTransformer(
-        "MlpPolicy", ContextualProduct(), backup="soft", learning_starts=200, exploration_final_eps=0.0, seed=0
+        "MlpPolicy", ContextualProduct(), backup=backup, learning_starts=200, exploration_final_eps=0.0, seed=0
     )
     model.learn(2000)
     for context in (-1.0, 1.0):
