@@ -22,7 +22,9 @@ def test_bin_centres_are_uniform():
     assert bins_to_actions(th.arange(4)[None], 4).tolist() == [[-0.75, -0.25, 0.25, 0.75]]
 
 
-@pytest.mark.parametrize("policy_kwargs", [{}, {"act_on": "mean"}, {"n_layers": 2, "n_q_heads": 1, "dueling": True}])
+@pytest.mark.parametrize(
+    "policy_kwargs", [{}, {"act_on": "mean"}, {"n_layers": 2, "n_q_heads": 1, "dueling": True}, {"n_q_heads": 5}]
+)
 def test_incremental_argmax_equals_full_recompute(policy_kwargs):
     space = gym.spaces.Box(-1, 1, (5,), np.float32)
     obs_space = gym.spaces.Box(-np.inf, np.inf, (7,), np.float32)
@@ -48,6 +50,12 @@ def test_incremental_argmax_equals_full_recompute(policy_kwargs):
         assert not th.equal(q_net.greedy_bins(obs), incremental)
     with pytest.raises(ValueError, match=r"Unknown act_on 'max'; choose one of \('min', 'mean'\)"):
         QTransformer("MlpPolicy", Env(), policy_kwargs={"n_bins": 32, **policy_kwargs, "act_on": "max"})
+
+
+@pytest.mark.parametrize("n_q_heads", [0, 2.5])
+def test_n_q_heads_must_be_a_positive_integer(n_q_heads):
+    with pytest.raises(ValueError, match=r"n_q_heads must be an integer >= 1"):
+        QTransformer("MlpPolicy", "Pendulum-v1", policy_kwargs={"n_q_heads": n_q_heads})
 
 
 def test_q_values_depend_only_on_previous_dims():

@@ -1,7 +1,7 @@
 """Policies for Q-Transformer: action discretizer, causal transformer Q-network, the SB3 policy.
 
 Shapes in comments use B = batch, N = action dimensions, K = bins per dimension,
-H = Q-heads (1, or 2 for twin heads), D = ``d_model``.
+H = Q-heads (2: twin heads), D = ``d_model``.
 """
 
 import warnings
@@ -165,7 +165,7 @@ class QTransformerNetwork(BasePolicy):
     :param ff_mult: width of the block MLP, as a multiple of ``d_model``
     :param dropout: dropout in attention and MLP
     :param state_net_arch: hidden sizes of the MLP from features to the state token
-    :param n_q_heads: 1, or 2 for twin Q-heads (their minimum is used)
+    :param n_q_heads: Q-heads on the shared body: 1, 2 (twin heads) or more (an ensemble); their minimum is used
     :param dueling: dueling head, ``Q = V + A - mean(A)`` per dimension
     :param advantage_scale: dueling only: ``Q = V + c (A - mean(A))``; c < 1 makes the part of Q that
         ranks the bins move c times slower than V under Adam (small action gaps, as in short time steps)
@@ -424,7 +424,7 @@ class QTransformerPolicy(BasePolicy):
     :param ff_mult: block MLP width as a multiple of ``d_model``
     :param dropout: dropout rate
     :param state_net_arch: hidden sizes of the state-token MLP
-    :param n_q_heads: 1, or 2 for twin Q-heads
+    :param n_q_heads: Q-heads on the shared body, their minimum used: 1, 2 (twin heads, default) or more
     :param dueling: use a dueling head
     :param advantage_scale: dueling only: ``Q = V + c (A - mean(A))``, c > 0 (below 1 the bins' ranking
         learns slower than V)
@@ -478,8 +478,8 @@ class QTransformerPolicy(BasePolicy):
             raise ValueError(f"bin_basis must be None or an integer >= 2, got {bin_basis!r}")
         if not advantage_scale > 0:
             raise ValueError(f"advantage_scale must be > 0, got {advantage_scale!r}")
-        if n_q_heads not in (1, 2):
-            raise ValueError(f"n_q_heads must be 1 or 2 (twin Q-heads), got {n_q_heads!r}")
+        if not isinstance(n_q_heads, (int, np.integer)) or n_q_heads < 1:
+            raise ValueError(f"n_q_heads must be an integer >= 1 (2: twin Q-heads), got {n_q_heads!r}")
         super().__init__(
             observation_space,
             action_space,
