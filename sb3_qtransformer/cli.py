@@ -12,8 +12,13 @@ import yaml
 from sb3_qtransformer.protocols import PROTOCOLS
 from sb3_qtransformer.schedules import SCHEDULES
 
-# (timesteps, eval_freq): SB3 timesteps for "default", raw env steps of one agent for the paper's protocols
-DEFAULT_BUDGETS = {"default": (20_000, 5_000), "paper": (200_000, 10_000), "paper-small": (200_000, 10_000)}
+# (timesteps, eval_freq): SB3 timesteps for "default", raw env steps of one agent for the other protocols
+DEFAULT_BUDGETS = {
+    "default": (20_000, 5_000),
+    "paper": (200_000, 10_000),
+    "paper-small": (200_000, 10_000),
+    "repeat2": (200_000, 10_000),
+}
 
 
 def parse_hyperparams(pairs: list[str]) -> dict:
@@ -54,7 +59,8 @@ def add_train_parser(sub) -> None:
         default="default",
         help="default: MetaWorld's 500-step episodes and QTransformer's defaults; paper: the paper's own setup "
         "(200-step episodes, action repeat 2, last-step success, batch 512 x agents, budgets per agent, its "
-        "network); paper-small: the same with the small default network and batch 256 x agents",
+        "network); paper-small: the same with the small default network and batch 256 x agents; repeat2: "
+        "MetaWorld's 500-step episodes, each action held 2 raw steps, 2 updates per decision, budgets per agent",
     )
     p.add_argument("--lr-schedule", choices=SCHEDULES, default=None, help="LR schedule of section 4.2")
     p.add_argument(
@@ -75,7 +81,7 @@ def add_train_parser(sub) -> None:
         type=int,
         default=None,
         help="budget: env steps of all agents together (default protocol, default 20000) "
-        "or raw env steps of one agent (paper protocol, default 200000)",
+        "or raw env steps of one agent (the other protocols, default 200000)",
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=None, help="run folder (default: runs/<task>-n<agents>-s<seed>)")
@@ -83,7 +89,7 @@ def add_train_parser(sub) -> None:
         "--eval-freq",
         type=int,
         default=None,
-        help="evaluate every this many steps, counted as --timesteps (default 5000; paper protocol 10000)",
+        help="evaluate every this many steps, counted as --timesteps (default 5000; other protocols 10000)",
     )
     p.add_argument("--eval-episodes", type=int, default=10, help="deterministic episodes per evaluation")
     p.add_argument("--device", default="auto")

@@ -12,6 +12,10 @@
   (``docs/results.md``). ``--hyperparams learning_rate=...`` sets any other base LR.
 - ``paper-small``: the ``paper`` protocol with QTransformer's small default network (width 64, one
   layer, two heads, no dropout) and a batch of 256 per agent: the variant that fits a CPU.
+- ``repeat2``: MetaWorld's own 500-step episodes (success if any step succeeds) with each action held
+  for 2 raw steps (reward summed) and 2 gradient steps per decision, i.e. SAC's one update per raw env
+  step; budgets and the x-axis in raw env steps of one agent; otherwise QTransformer's defaults. The
+  best setting measured on 500-step episodes (``docs/results.md``).
 
 Where the seed code reuses one batch for a whole round of 100 updates, syncs agents only after
 whole episodes and divides the LR by n, the ``paper`` protocol draws a fresh batch for every gradient
@@ -145,7 +149,15 @@ PAPER_SMALL = dataclasses.replace(
     },
 )
 
-PROTOCOLS: dict[str, Protocol] = {"default": Protocol("default"), "paper": PAPER, "paper-small": PAPER_SMALL}
+# MetaWorld's 500-step episodes, each action held for 2 raw steps, one update per raw env step.
+REPEAT2 = Protocol("repeat2", action_repeat=2, per_agent_budget=True, hyperparams={"gradient_steps": 2})
+
+PROTOCOLS: dict[str, Protocol] = {
+    "default": Protocol("default"),
+    "paper": PAPER,
+    "paper-small": PAPER_SMALL,
+    "repeat2": REPEAT2,
+}
 
 
 def get_protocol(name: str) -> Protocol:

@@ -39,7 +39,7 @@ class RunConfig:
     """What one run trains. ``hyperparams`` are ``QTransformer`` keyword arguments, applied on top of
     the protocol's (``sb3_qtransformer.protocols``). ``timesteps``, ``eval_freq`` and ``schedule_timesteps``
     count the protocol's way: SB3 timesteps of all agents for ``default``, raw env steps of one agent for
-    ``paper``. ``schedule_timesteps`` (default: ``timesteps``) is the T that ``lr_schedule`` is laid out for;
+    the others. ``schedule_timesteps`` (default: ``timesteps``) is the T that ``lr_schedule`` is laid out for;
     a larger one runs the start of a longer run's schedule."""
 
     task: str = "door-unlock-v3"

@@ -6,7 +6,7 @@ point, and these dicts are shared objects), and swaps in an ``ExperimentManager`
 users trip on:
 
 - hyperparameters default to this project's ``hyperparams/qtransformer.yml``;
-- a ``protocol:`` key (``default`` or ``paper``, see ``sb3_qtransformer.protocols``) sets up the env,
+- a ``protocol:`` key (a name in ``PROTOCOLS``, see ``sb3_qtransformer.protocols``) sets up the env,
   counts ``n_timesteps`` the protocol's way and adds its hyperparameters under the YAML's;
 - ``env_kwargs`` from the YAML reach the eval env too (rl-zoo3 passes them only when given on the
   command line);

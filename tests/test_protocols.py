@@ -90,7 +90,7 @@ def test_unknown_protocol_lists_the_known_ones():
         get_protocol("papers")
     with pytest.raises(ValueError, match="default"):
         RunConfig(protocol="seed-code")
-    assert set(PROTOCOLS) == {"default", "paper", "paper-small"}
+    assert set(PROTOCOLS) == {"default", "paper", "paper-small", "repeat2"}
 
 
 def test_paper_small_is_the_paper_protocol_with_the_small_network():
@@ -98,6 +98,21 @@ def test_paper_small_is_the_paper_protocol_with_the_small_network():
     for n_agents in (1, 4):
         assert get_protocol("paper-small").algo_kwargs(n_agents) == PAPER.algo_kwargs(n_agents, small)
     assert get_protocol("paper-small").env_kwargs() == PAPER.env_kwargs()
+
+
+def test_repeat2_holds_each_action_2_raw_steps_of_a_500_step_episode():
+    repeat2 = get_protocol("repeat2")
+    assert repeat2.env_kwargs() == {"action_repeat": 2, "success": "any"}
+    agents = make_agents("reach-v3", 1, seed=0, env_kwargs=repeat2.env_kwargs())
+    agents.reset()
+    dones = [agents.step(np.zeros((1, 4)))[2][0] for _ in range(250)]  # 250 decisions = 500 raw steps
+    assert dones[-1] and not any(dones[:-1])
+    agents.close()
+    # budgets in raw env steps of one agent; 2 updates per decision = one per raw step; the rest QTransformer's
+    assert repeat2.sb3_timesteps(20_000, 1) == 10_000 and repeat2.sb3_timesteps(20_000, 4) == 40_000
+    assert repeat2.x_per_timestep(1) == 2.0
+    assert repeat2.algo_kwargs(4) == {"gradient_steps": 2}
+    assert repeat2.algo_kwargs(1, {"gradient_steps": 1, "gamma": 0.9}) == {"gradient_steps": 1, "gamma": 0.9}
 
 
 def test_paper_protocol_builds_the_paper_network():
