@@ -71,6 +71,16 @@ def test_train_agents_schedule_noise_robust(tmp_path):
     shutil.rmtree(out)
 
 
+def test_train_repeat2_protocol_counts_raw_env_steps(tmp_path, capsys):
+    out = tmp_path / "repeat2"
+    args = ["train", "--task", "reach-v3", "--protocol", "repeat2", "--timesteps", "400", "--eval-freq", "200"]
+    assert main([*args, "--out", str(out), *TINY]) == 0
+    assert "repeat2 protocol | 400 " in capsys.readouterr().out.strip().splitlines()[-1]
+    assert pd.read_csv(out / "eval.csv")["step"].tolist() == [200, 400]  # raw env steps
+    model = QTransformer.load(out / "model.zip")
+    assert model.num_timesteps == 200 and model.gradient_steps == 2  # 200 decisions of 2 raw steps, 2 updates each
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
