@@ -158,6 +158,13 @@ def add_evaluate_parser(sub) -> None:
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--stochastic", action="store_true", help="epsilon-greedy instead of greedy actions")
+    p.add_argument(
+        "--protocol",
+        choices=PROTOCOLS,
+        default=None,
+        help="the env's protocol (episode length, action repeat, success rule); default: the `train` run's own, "
+        "else default",
+    )
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -165,18 +172,23 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     from sb3_qtransformer.evaluation import evaluate_model
 
-    path, env = args.path, args.env
-    config_file = path / "config.json" if path.is_dir() else None
-    if config_file is not None and config_file.exists():  # a `sb3-qtransformer train` run folder
-        env = env or json.loads(config_file.read_text())["config"]["task"]
-        path = path / "model.zip"
+    path, env, protocol = args.path, args.env, args.protocol
+    config_file = path / "config.json" if path.is_dir() else path.parent / "config.json"
+    if config_file.exists():  # a `sb3-qtransformer train` run folder, or its model.zip
+        config = json.loads(config_file.read_text())["config"]
+        env = env or config["task"]
+        protocol = protocol or config.get("protocol", "default")
+        path = path / "model.zip" if path.is_dir() else path
+    env_kwargs = PROTOCOLS[protocol].env_kwargs() if protocol not in (None, "default") else None
     try:
-        result = evaluate_model(path, env, n_episodes=args.episodes, seed=args.seed, deterministic=not args.stochastic)
+        greedy = not args.stochastic
+        result = evaluate_model(path, env, args.episodes, args.seed, deterministic=greedy, env_kwargs=env_kwargs)
     except (FileNotFoundError, ValueError) as error:
         print(f"sb3-qtransformer evaluate: {error}", file=sys.stderr)
         return 2
+    label = f" ({protocol} protocol)" if protocol not in (None, "default") else ""
     print(
-        f"{result['env']}: success rate {result['success_rate']:.2f} over {result['episodes']} episodes, "
+        f"{result['env']}{label}: success rate {result['success_rate']:.2f} over {result['episodes']} episodes, "
         f"mean reward {result['mean_reward']:.1f} +- {result['std_reward']:.1f} ({result['model']})"
     )
     return 0

@@ -4,6 +4,7 @@ import csv
 import time
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import EvalCallback
@@ -125,7 +126,12 @@ def find_model(path: str | Path) -> tuple[Path, str | None]:
 
 
 def evaluate_model(
-    path: str | Path, env_id: str | None = None, n_episodes: int = 10, seed: int = 0, deterministic: bool = True
+    path: str | Path,
+    env_id: str | None = None,
+    n_episodes: int = 10,
+    seed: int = 0,
+    deterministic: bool = True,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, float]:
     """Success rate and mean reward of a saved QTransformer (from ``train``, the zoo, or ``model.save``).
 
@@ -134,6 +140,7 @@ def evaluate_model(
     :param n_episodes: evaluation episodes
     :param seed: seed of the evaluation env
     :param deterministic: greedy actions (no exploration)
+    :param env_kwargs: ``make_metaworld_env`` options, e.g. a protocol's ``env_kwargs()`` (MetaWorld tasks only)
     """
     import gymnasium as gym
     from stable_baselines3.common.env_util import make_vec_env
@@ -148,7 +155,9 @@ def evaluate_model(
     if env_id is None:
         raise ValueError(f"Give the env id or MetaWorld task to evaluate {model_file} on (--env)")
     if env_id.removeprefix("MetaWorld/") in TASKS:
-        env = make_agents(env_id, 1, seed=seed)
+        env = make_agents(env_id, 1, seed=seed, env_kwargs=env_kwargs)
+    elif env_kwargs:
+        raise ValueError(f"env_kwargs {env_kwargs} apply to MetaWorld tasks only, not {env_id!r}")
     else:
         env = make_vec_env(gym.make, env_kwargs={"id": env_id}, seed=seed)
     stats = model_file.parent / Path(str(env_id).replace("/", "-")) / "vecnormalize.pkl"

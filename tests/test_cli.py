@@ -8,6 +8,8 @@ import pytest
 
 from sb3_qtransformer import QTransformer
 from sb3_qtransformer.cli import main
+from sb3_qtransformer.envs import make_agents
+from sb3_qtransformer.protocols import get_protocol
 
 TINY = [
     "--eval-episodes",
@@ -71,7 +73,7 @@ def test_train_agents_schedule_noise_robust(tmp_path):
     shutil.rmtree(out)
 
 
-def test_train_repeat2_protocol_counts_raw_env_steps(tmp_path, capsys):
+def test_train_repeat2_protocol_counts_raw_env_steps(tmp_path, capsys, monkeypatch):
     out = tmp_path / "repeat2"
     args = ["train", "--task", "reach-v3", "--protocol", "repeat2", "--timesteps", "400", "--eval-freq", "200"]
     assert main([*args, "--out", str(out), *TINY]) == 0
@@ -79,6 +81,19 @@ def test_train_repeat2_protocol_counts_raw_env_steps(tmp_path, capsys):
     assert pd.read_csv(out / "eval.csv")["step"].tolist() == [200, 400]  # raw env steps
     model = QTransformer.load(out / "model.zip")
     assert model.num_timesteps == 200 and model.gradient_steps == 2  # 200 decisions of 2 raw steps, 2 updates each
+
+    # `evaluate` builds the run's own env (the repeat), unless --protocol says otherwise
+    made = []
+
+    def recording_make_agents(*args, env_kwargs=None, **kwargs):
+        made.append(env_kwargs)
+        return make_agents(*args, env_kwargs=env_kwargs, **kwargs)
+
+    monkeypatch.setattr("sb3_qtransformer.envs.make_agents", recording_make_agents)
+    assert main(["evaluate", str(out), "--episodes", "1"]) == 0
+    assert "reach-v3 (repeat2 protocol): success rate" in capsys.readouterr().out
+    assert main(["evaluate", str(out / "model.zip"), "--episodes", "1", "--protocol", "default"]) == 0
+    assert made == [get_protocol("repeat2").env_kwargs(), None]
 
 
 @pytest.mark.parametrize(
