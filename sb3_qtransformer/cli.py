@@ -179,14 +179,15 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         env = env or config["task"]
         protocol = protocol or config.get("protocol", "default")
         path = path / "model.zip" if path.is_dir() else path
-    env_kwargs = PROTOCOLS[protocol].env_kwargs() if protocol not in (None, "default") else None
+    protocol = protocol or "default"
+    env_kwargs = PROTOCOLS[protocol].env_kwargs() if protocol != "default" else None
     try:
         greedy = not args.stochastic
         result = evaluate_model(path, env, args.episodes, args.seed, deterministic=greedy, env_kwargs=env_kwargs)
     except (FileNotFoundError, ValueError) as error:
         print(f"sb3-qtransformer evaluate: {error}", file=sys.stderr)
         return 2
-    label = f" ({protocol} protocol)" if protocol not in (None, "default") else ""
+    label = f" ({protocol} protocol)" if env_kwargs else ""
     print(
         f"{result['env']}{label}: success rate {result['success_rate']:.2f} over {result['episodes']} episodes, "
         f"mean reward {result['mean_reward']:.1f} +- {result['std_reward']:.1f} ({result['model']})"
