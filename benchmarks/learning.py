@@ -56,7 +56,7 @@ def run(
     )
     kwargs = {"batch_size": 256, "train_freq": 1, "gradient_steps": 1}
     if algo == "qtransformer":
-        kwargs = {**(protocol.algo_kwargs(1) if protocol.name != "default" else kwargs), **qt_kwargs}
+        kwargs = {**protocol.algo_kwargs(1), **qt_kwargs}  # its defaults are the values above
     model = ALGOS[algo]("MlpPolicy", env, seed=seed, **kwargs)
     start = time.perf_counter()
     model.learn(protocol.sb3_timesteps(steps, 1), callback=callback)

@@ -54,7 +54,7 @@ class AsyncQTransformer(QTransformer):
         synchronous DQT); ``"apex"``: agent i keeps ``0.4 ** (1 + 7 i / (n - 1))``
     :param max_owed_updates: agents wait while the learner owes more updates than this; ``None``: one
         round's worth (``replay_ratio * n_agents * episode length``)
-    :param kwargs: ``QTransformer`` arguments
+    :param kwargs: ``QTransformer`` arguments (``action_repeat`` must stay 1 here: it is the env's job)
     """
 
     def __init__(
@@ -67,6 +67,11 @@ class AsyncQTransformer(QTransformer):
         max_owed_updates: int | None = None,
         **kwargs,
     ):
+        if kwargs.setdefault("action_repeat", 1) != 1:
+            raise ValueError(
+                "AsyncQTransformer's agents play whole episodes in Ray actors, one transition per env step: "
+                f"action_repeat must be 1, got {kwargs['action_repeat']} (let the env repeat actions instead)"
+            )
         if env is not None and not isinstance(env, RayVecEnv):
             raise TypeError(
                 "AsyncQTransformer needs its agents in a RayVecEnv (make_agents(..., backend='ray')), "

@@ -81,7 +81,8 @@ class Protocol:
         ``hyperparams`` is still per agent.
         """
         hyperparams = hyperparams or {}
-        kwargs = {**self.hyperparams, **hyperparams}
+        env_repeats = {"action_repeat": 1} if self.action_repeat > 1 else {}  # QTransformer must not repeat again
+        kwargs = {**env_repeats, **self.hyperparams, **hyperparams}
         if "policy_kwargs" in self.hyperparams and "policy_kwargs" in hyperparams:  # merged one level deep
             kwargs["policy_kwargs"] = {**self.hyperparams["policy_kwargs"], **hyperparams["policy_kwargs"]}
         if self.batch_size_per_agent is not None:

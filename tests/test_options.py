@@ -86,15 +86,15 @@ def test_mc_returns_match_a_hand_computation(n_steps, cls):
         "MlpPolicy", "Pendulum-v1", mc_return_bound=True, n_steps=n_steps, gamma=0.9, learning_starts=50,
         batch_size=8, policy_kwargs=SMALL_POLICY,
     )  # fmt: skip
-    model.learn(450)  # Pendulum: 200-step episodes, so two ended and one is under way
+    model.learn(450)  # Pendulum: 200-step episodes of 100 decisions (action_repeat 2): two ended, one under way
     buffer = model.replay_buffer
     assert isinstance(buffer, cls) and buffer.gamma == 0.9
-    rewards, expected, running = buffer.rewards[:400, 0], np.zeros(400), 0.0
-    for step in reversed(range(400)):
-        running = rewards[step] + 0.9 * (0.0 if step in (199, 399) else running)
+    rewards, expected, running = buffer.rewards[:200, 0], np.zeros(200), 0.0
+    for step in reversed(range(200)):
+        running = rewards[step] + 0.9 * (0.0 if step in (99, 199) else running)
         expected[step] = running
-    assert np.allclose(buffer.mc_returns[:400, 0], expected, atol=1e-3)
-    assert np.isneginf(buffer.mc_returns[400:450, 0]).all()  # unfinished episode: no bound yet
+    assert np.allclose(buffer.mc_returns[:200, 0], expected, atol=1e-3)
+    assert np.isneginf(buffer.mc_returns[200:225, 0]).all()  # unfinished episode: no bound yet
     sample = buffer.sample(16)
     assert sample.mc_returns.shape == (16, 1)
 

@@ -111,8 +111,11 @@ def test_repeat2_holds_each_action_2_raw_steps_of_a_500_step_episode():
     # budgets in raw env steps of one agent; 2 updates per decision = one per raw step; the rest QTransformer's
     assert repeat2.sb3_timesteps(20_000, 1) == 10_000 and repeat2.sb3_timesteps(20_000, 4) == 40_000
     assert repeat2.x_per_timestep(1) == 2.0
-    assert repeat2.algo_kwargs(4) == {"gradient_steps": 2}
-    assert repeat2.algo_kwargs(1, {"gradient_steps": 1, "gamma": 0.9}) == {"gradient_steps": 1, "gamma": 0.9}
+    # the env repeats, so QTransformer must not repeat again (unless asked to)
+    assert repeat2.algo_kwargs(4) == {"action_repeat": 1, "gradient_steps": 2}
+    asked = {"gradient_steps": 1, "action_repeat": 3}
+    assert repeat2.algo_kwargs(1, asked) == asked
+    assert PAPER.algo_kwargs(1)["action_repeat"] == 1
 
 
 def test_paper_protocol_builds_the_paper_network():

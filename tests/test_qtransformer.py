@@ -191,7 +191,7 @@ def run_lengths(actions: np.ndarray) -> np.ndarray:
 def test_ez_greedy_holds_each_random_action_for_a_zeta_duration(ez_greedy):
     env = gym.make("Pendulum-v1")
     kwargs = {**SMALL, "learning_starts": 0, "policy_kwargs": {**SMALL["policy_kwargs"], "n_bins": 256}}
-    model = QTransformer("MlpPolicy", env, ez_greedy=ez_greedy, seed=0, **kwargs)
+    model = QTransformer("MlpPolicy", env, ez_greedy=ez_greedy, action_repeat=1, seed=0, **kwargs)
     model.learn(1)  # sets up the env and _last_obs
     model.exploration_rate = 1.0  # every step explores: each run of one action is one hold
     np.random.seed(0)
@@ -212,7 +212,7 @@ def test_ez_greedy_learns_with_several_envs_and_survives_save_load(tmp_path):
 
     model = QTransformer("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=3), ez_greedy=2.0, **SMALL)
     model.learn(300)
-    assert model._hold_left.shape == (3,) and model.replay_buffer.size() == 100
+    assert model._hold_left.shape == (3,) and model.replay_buffer.size() == 50  # 100 steps, 50 decisions each
     model.save(tmp_path / "model")
     loaded = QTransformer.load(tmp_path / "model", env=make_vec_env("Pendulum-v1", n_envs=2))
     assert loaded.ez_greedy == 2.0 and loaded._hold_left is None  # holds are rollout state, not saved
@@ -379,3 +379,88 @@ def test_other_backups_solve_contextual_task_with_256_bins(backup):
     for context in (-1.0, 1.0):
         action, _ = model.predict(np.array([context], np.float32), deterministic=True)
         assert context * action[0] * action[1] > 0.5
+
+
+# --- action_repeat: each chosen action played for k env steps, stored as one decision ----------------
+class StepCounter(gym.Env):
+    """obs = the step count t, reward = t + 1 at step t, episode over after ``length`` steps (terminated or
+    truncated); it records the actions it was given."""
+
+    observation_space = gym.spaces.Box(0, 100, (1,), np.float32)
+    action_space = gym.spaces.Box(-1, 1, (2,), np.float32)
+
+    def __init__(self, length: int = 5, truncate: bool = False):
+        self.length, self.truncate, self.t, self.played = length, truncate, 0, []
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        self.played.append(np.array(action))
+        self.t += 1
+        over = self.t >= self.length
+        return np.array([self.t], np.float32), float(self.t), over and not self.truncate, over and self.truncate, {}
+
+
+def test_action_repeat_stores_decisions_with_summed_rewards():
+    env = StepCounter(length=5)
+    model = QTransformer("MlpPolicy", env, action_repeat=2, n_steps=1, **{**SMALL, "learning_starts": 1000})
+    model.learn(10)  # two episodes of 5 steps: decisions at t = 0, 2, 4 (cut short by the end)
+    assert model.num_timesteps == 10  # timesteps count env steps
+    buffer = model.replay_buffer
+    n = buffer.size()
+    assert n == 6
+    assert buffer.observations[:n, 0, 0].tolist() == [0, 2, 4, 0, 2, 4]
+    assert buffer.next_observations[:n, 0, 0].tolist() == [2, 4, 5, 2, 4, 5]
+    assert buffer.rewards[:n, 0].tolist() == [1 + 2, 3 + 4, 5, 3, 7, 5]
+    assert buffer.dones[:n, 0].tolist() == [0, 0, 1, 0, 0, 1]
+    played = np.array(env.unwrapped.played)  # the env saw each action twice, except at an episode's end
+    for first, second in ((0, 1), (2, 3), (5, 6), (7, 8)):
+        assert np.array_equal(played[first], played[second])
+    assert not np.array_equal(played[1], played[2]) and not np.array_equal(played[4], played[5])
+    stored = model.policy.unscale_action(buffer.actions[:n, 0])
+    assert np.allclose(stored, played[[0, 2, 4, 5, 7, 9]])
+
+
+def test_action_repeat_keeps_each_envs_decisions_consecutive():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    # episodes of 3 and 4 steps: the first env completes decisions at other steps than the second
+    env = DummyVecEnv([lambda: StepCounter(length=3, truncate=True), lambda: StepCounter(length=4, truncate=True)])
+    model = QTransformer("MlpPolicy", env, action_repeat=2, n_steps=1, **{**SMALL, "learning_starts": 1000})
+    model.learn(24)  # 12 steps each: env 0 makes 3 episodes of 2 decisions (6), env 1 3 episodes of 2 (6)
+    buffer, n = model.replay_buffer, model.replay_buffer.size()
+    assert n == 6
+    assert buffer.observations[:n, 0, 0].tolist() == [0, 2] * 3
+    assert buffer.next_observations[:n, 0, 0].tolist() == [2, 3] * 3
+    assert buffer.observations[:n, 1, 0].tolist() == [0, 2] * 3
+    assert buffer.next_observations[:n, 1, 0].tolist() == [2, 4] * 3
+    assert buffer.timeouts[:n, 0].tolist() == [0, 1] * 3  # truncation is kept for the bootstrap
+
+
+def test_action_repeat_1_stores_every_step():
+    model = QTransformer("MlpPolicy", StepCounter(length=5), action_repeat=1, n_steps=1, **SMALL)
+    model.learn(10)
+    assert model.replay_buffer.size() == 10
+    assert model.replay_buffer.rewards[:10, 0].tolist() == [1, 2, 3, 4, 5] * 2
+
+
+@pytest.mark.parametrize("action_repeat", [0, 1.5])
+def test_action_repeat_must_be_a_positive_integer(action_repeat):
+    with pytest.raises(ValueError, match="action_repeat"):
+        make_model(action_repeat=action_repeat)
+
+
+def test_action_repeat_decides_once_per_decision(monkeypatch):
+    """Between decisions no forward pass is made; predict itself decides every step."""
+    model = QTransformer("MlpPolicy", StepCounter(length=100), action_repeat=4, **{**SMALL, "learning_starts": 0})
+    calls = []
+    predict = model.predict
+    monkeypatch.setattr(model, "predict", lambda *args, **kwargs: calls.append(1) or predict(*args, **kwargs))
+    model.learn(40)
+    assert len(calls) == 10
+    obs = np.zeros(1, np.float32)
+    model.exploration_rate = 0.0
+    assert model.predict(obs, deterministic=True)[0].shape == (2,)

@@ -106,7 +106,7 @@ def test_ray_vec_env_matches_subproc_and_reaches_the_wrappers():
 def test_sync_training_with_a_schedule_survives_a_killed_agent():
     env = RayVecEnv(constant_envs(2))
     env.seed(0)
-    model = QTransformer("MlpPolicy", env, **TINY)
+    model = QTransformer("MlpPolicy", env, action_repeat=1, **TINY)  # one transition per step, to count them
     model.learn(400, callback=[LRScheduleCallback("linear", n_agents=2), KillAgent(at=200, index=1)])
     assert model.num_timesteps == 400 and env.restarts == [0, 1]
     assert model.replay_buffer.size() == 200  # 2 agents x 200 steps: nothing skipped
@@ -180,6 +180,8 @@ def test_apex_epsilons_and_bad_arguments():
         AsyncQTransformer("MlpPolicy", env, actor_epsilons="x")
     with pytest.raises(ValueError, match="replay_ratio must be > 0"):
         AsyncQTransformer("MlpPolicy", env, replay_ratio=0)
+    with pytest.raises(ValueError, match="action_repeat must be 1, got 2"):
+        AsyncQTransformer("MlpPolicy", env, action_repeat=2)
     env.close()
     with pytest.raises(ValueError, match="Unknown backend 'mpi'"):
         make_agents("reach-v3", 2, backend="mpi")

@@ -16,6 +16,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
 from stable_baselines3.common.utils import LinearSchedule, polyak_update
 
+from sb3_qtransformer.qtransformer.action_repeat import RepeatedActions
 from sb3_qtransformer.qtransformer.buffers import MCReturnNStepReplayBuffer, MCReturnReplayBuffer
 from sb3_qtransformer.qtransformer.policies import (
     MlpPolicy,
@@ -121,6 +122,11 @@ class QTransformer(OffPolicyAlgorithm):
     :param gamma: discount factor
     :param train_freq: update the model every ``train_freq`` steps, or a tuple like ``(5, "step")``
     :param gradient_steps: gradient steps after each rollout (-1: as many as env steps)
+    :param action_repeat: during training, each action chosen (random, exploring or greedy) is played for
+        this many env steps and stored as one transition with the rewards summed (as gymnasium's
+        ``RepeatAction``, cut short by the episode's end), so ``gamma`` and ``n_steps`` count these
+        decisions. Timesteps, ``train_freq``, ``learning_starts`` and callbacks still count env steps, and
+        ``predict`` decides at every step. 1: off. Keep 1 where the env repeats actions itself
     :param action_noise: noise added to the (epsilon-greedy) action in [-1, 1] at every step, as in SB3's
         TD3: local exploration around the greedy action; the buffer keeps its bin. A float ``sigma`` is
         ``NormalActionNoise`` with that standard deviation on every dimension (0: none)
@@ -189,6 +195,7 @@ class QTransformer(OffPolicyAlgorithm):
         gamma: float = 0.98,
         train_freq: int | tuple[int, str] = 1,
         gradient_steps: int = 1,
+        action_repeat: int = 2,
         action_noise: ActionNoise | float | None = None,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
@@ -240,6 +247,8 @@ class QTransformer(OffPolicyAlgorithm):
             raise ValueError(f"action_noise as a float is a standard deviation and must be >= 0, got {action_noise}")
         if ez_greedy is not None and not ez_greedy > 1:
             raise ValueError(f"ez_greedy is the exponent mu of a zeta distribution and must be > 1, got {ez_greedy}")
+        if int(action_repeat) != action_repeat or action_repeat < 1:
+            raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat}")
         if target_update_interval < 1:
             raise ValueError(f"target_update_interval must be >= 1, got {target_update_interval}")
         if not isinstance(env, str) and env is not None:
@@ -278,6 +287,8 @@ class QTransformer(OffPolicyAlgorithm):
         self.ez_greedy = ez_greedy
         self._hold_left: np.ndarray | None = None  # per env: steps its held random action has left (ez_greedy)
         self._held_action: np.ndarray | None = None  # per env: that action, scaled to [-1, 1]
+        self.action_repeat = int(action_repeat)
+        self._repeated: RepeatedActions | None = None  # rollout state of action_repeat, not saved
         self.target_update_interval = target_update_interval
         self.td_loss = td_loss
         self.regularizer = regularizer
@@ -428,15 +439,47 @@ class QTransformer(OffPolicyAlgorithm):
             return squared.sum(dim=-1).mean() / (self.n_bins - 1)
         return q_values.new_zeros(())
 
+    def _setup_learn(self, *args, **kwargs):
+        self._repeated = None  # a new learn() starts a new decision in every env
+        return super()._setup_learn(*args, **kwargs)
+
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
         check_rewards(reward)  # here, on the host: train() then needs no device sync to check them
+        if self.action_repeat > 1:  # SB3's bookkeeping, with the repeat's decisions between it and the buffer
+            repeated = self._repeated_actions(len(dones))
+            repeated.replay_buffer = replay_buffer
+            replay_buffer = repeated
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
         if self._hold_left is not None:
             self._hold_left[dones] = 0  # a held random action ends with its episode
 
     def _sample_action(self, learning_starts: int, action_noise=None, n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
-        """SB3's, with ``ez_greedy``: an env that starts exploring draws a random action and a duration
-        n ~ zeta(mu), and plays that action for n steps; the other envs act greedily."""
+        """SB3's, with ``action_repeat``: envs in the middle of a decision play its action again."""
+        if self.action_repeat == 1:
+            return self._choose_action(learning_starts, action_noise, n_envs)
+        repeated = self._repeated_actions(n_envs)
+        choosing = repeated.choosing
+        if not choosing.any():  # the common case: no forward pass
+            assert repeated.action is not None and repeated.buffer_action is not None
+            return repeated.action.copy(), repeated.buffer_action.copy()
+        hold_left = None if self._hold_left is None else self._hold_left.copy()
+        action, buffer_action = self._choose_action(learning_starts, action_noise, n_envs)
+        if not choosing.all():
+            assert repeated.action is not None and repeated.buffer_action is not None
+            action[~choosing], buffer_action[~choosing] = repeated.action[~choosing], repeated.buffer_action[~choosing]
+            if hold_left is not None and self._hold_left is not None and len(hold_left) == n_envs:
+                self._hold_left[~choosing] = hold_left[~choosing]  # ez_greedy counts decisions
+        repeated.action, repeated.buffer_action = action.copy(), buffer_action.copy()
+        return action, buffer_action
+
+    def _repeated_actions(self, n_envs: int) -> RepeatedActions:
+        if self._repeated is None or len(self._repeated.steps) != n_envs:
+            self._repeated = RepeatedActions(self.replay_buffer, self.action_repeat, n_envs)  # type: ignore[arg-type]
+        return self._repeated
+
+    def _choose_action(self, learning_starts: int, action_noise=None, n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """SB3's ``_sample_action``, with ``ez_greedy``: an env that starts exploring draws a random action
+        and a duration n ~ zeta(mu), and plays that action for n decisions; the other envs act greedily."""
         if self.ez_greedy is None or self.num_timesteps < learning_starts:
             return super()._sample_action(learning_starts, action_noise, n_envs)
         if self._hold_left is None or len(self._hold_left) != n_envs:
@@ -459,6 +502,8 @@ class QTransformer(OffPolicyAlgorithm):
         return action, buffer_action
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
+        if self.replay_buffer is not None and self.replay_buffer.size() == 0:
+            return  # with action_repeat and learning_starts < action_repeat, no decision is complete yet
         self.policy.set_training_mode(True)
         optimizers = [self.policy.optimizer]
         if self.ent_coef_optimizer is not None:
@@ -596,7 +641,7 @@ class QTransformer(OffPolicyAlgorithm):
         )
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "q_net", "q_net_target", "_hold_left", "_held_action"]
+        return [*super()._excluded_save_params(), "q_net", "q_net_target", "_hold_left", "_held_action", "_repeated"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         if self.ent_coef_optimizer is not None:
