@@ -1,7 +1,8 @@
 """Training protocols: how a run's episodes, budget, update schedule and hyperparameters are set up.
 
 - ``default``: MetaWorld's own 500-step episodes, success if any step succeeds, budgets in SB3
-  timesteps (all agents' decisions together), ``QTransformer``'s own defaults.
+  timesteps (env steps of all agents together), ``QTransformer``'s own defaults (which, while training,
+  play each chosen action for 2 env steps: ``action_repeat=2``).
 - ``paper``: what the paper's seed code ran (``../shared/DESIGN.md``, "The paper's protocol"):
   200 raw steps an episode with action repeat 2 (100 decisions, reward summed over the repeat and
   scaled by 0.5), success = the last step's, budgets and the x-axis in raw env steps of one agent,
@@ -15,7 +16,8 @@
 - ``repeat2``: MetaWorld's own 500-step episodes (success if any step succeeds) with each action held
   for 2 raw steps (reward summed) and 2 gradient steps per decision, i.e. SAC's one update per raw env
   step; budgets and the x-axis in raw env steps of one agent; otherwise QTransformer's defaults. The
-  best setting measured on 500-step episodes (``docs/results.md``).
+  defaults' decisions with the repeat in the env instead (evaluation repeats too), where it was measured
+  first (``docs/results.md``). Protocols whose env repeats set QTransformer's ``action_repeat`` to 1.
 
 Where the seed code reuses one batch for a whole round of 100 updates, syncs agents only after
 whole episodes and divides the LR by n, the ``paper`` protocol draws a fresh batch for every gradient

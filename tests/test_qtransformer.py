@@ -464,3 +464,16 @@ def test_action_repeat_decides_once_per_decision(monkeypatch):
     obs = np.zeros(1, np.float32)
     model.exploration_rate = 0.0
     assert model.predict(obs, deterministic=True)[0].shape == (2,)
+
+
+def test_action_repeat_stores_the_original_obs_and_rewards_under_vec_normalize():
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    env = VecNormalize(DummyVecEnv([lambda: StepCounter(length=5)]))
+    model = QTransformer("MlpPolicy", env, n_steps=1, **{**SMALL, "learning_starts": 1000})
+    assert model.action_repeat == 2  # the default
+    model.learn(5)
+    buffer, n = model.replay_buffer, model.replay_buffer.size()
+    assert buffer.observations[:n, 0, 0].tolist() == [0, 2, 4]
+    assert buffer.next_observations[:n, 0, 0].tolist() == [2, 4, 5]
+    assert buffer.rewards[:n, 0].tolist() == [3, 7, 5]
