@@ -6,8 +6,9 @@
 #     - sb3_qtransformer.wrappers.NoisyReward: {mean: 0.0, std: 1.0, n_samples: 100, aggregate: median}
 # DQT with n agents: add `-params n_envs:4` and `--vec-env subproc` (LRScheduleCallback takes n from n_envs).
 # (zoo_configs/ holds the paper's studies, with the noise switched on.)
-# Each action held for 2 raw steps with 2 updates per decision (the best setting measured on 500-step
-# episodes, docs/results.md): add -params protocol:"'repeat2'" (n_timesteps then counts raw env steps).
+# QTransformer's default action_repeat=2 plays each chosen action for 2 env steps while training (one stored
+# decision; n_timesteps and evaluation stay per env step); -params action_repeat:1 turns it off. The same
+# repeat in the env (evaluation repeats too): -params protocol:"'repeat2'" (n_timesteps counts raw env steps).
 
 default: &metaworld
   n_timesteps: !!float 3e5
