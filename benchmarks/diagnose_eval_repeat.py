@@ -7,24 +7,14 @@ with the repeat in the env (``RepeatAction`` 2), 20 deterministic episodes each;
 
 import argparse
 import json
+import tempfile
+from pathlib import Path
 
 import torch as th
-from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_qtransformer import QTransformer
 from sb3_qtransformer.envs import make_agents
-
-
-def success_rate(model: QTransformer, task: str, seed: int, action_repeat: int, episodes: int = 20) -> float:
-    env = make_agents(task, 1, seed=10_000 + seed, env_kwargs={"action_repeat": action_repeat})
-    successes: list[float] = []
-
-    def record(locals_, _globals):
-        if locals_["done"]:
-            successes.append(float(locals_["info"].get("is_success", 0.0)))
-
-    evaluate_policy(model, env, n_eval_episodes=episodes, deterministic=True, callback=record)
-    return sum(successes) / len(successes)
+from sb3_qtransformer.evaluation import evaluate_model
 
 
 def main() -> None:
@@ -36,11 +26,13 @@ def main() -> None:
     args = parser.parse_args()
     th.set_num_threads(1)
     model = QTransformer("MlpPolicy", make_agents(args.task, 1, seed=args.seed), seed=args.seed).learn(args.steps)
-    row = {"task": args.task, "seed": args.seed, "steps": args.steps}
-    row |= {
-        "per_step": success_rate(model, args.task, args.seed, 1),
-        "repeat2": success_rate(model, args.task, args.seed, 2),
-    }
+    row: dict = {"task": args.task, "seed": args.seed, "steps": args.steps}
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "model.zip"
+        model.save(path)
+        for name, repeat in (("per_step", 1), ("repeat2", 2)):
+            result = evaluate_model(path, args.task, 20, 10_000 + args.seed, env_kwargs={"action_repeat": repeat})
+            row[name] = result["success_rate"]
     print(json.dumps(row), flush=True)
     with open(args.out, "a") as out:
         out.write(json.dumps(row) + "\n")
