@@ -79,6 +79,13 @@ def summarize(out_dir: Path, task: str, figure: Path | None) -> pd.DataFrame:
         last = group.iloc[-1]
         step, n = int(last["step"]), int(last["count"])
         print(f"{algo}: success at step {step}: {last['mean']:.2f} +- {last['std']:.2f} (s.d. over {n} seeds)")
+    for algo, group in results.groupby("algo"):  # less noisy than one evaluation of 10 episodes
+        start = 0.75 * group["step"].max()
+        late = group[group["step"] > start].groupby("seed")["success_rate"].mean()
+        print(
+            f"{algo}: mean success over the evaluations after step {start:.0f}: {late.mean():.2f} +- {late.std():.2f} "
+            f"(s.d. over {len(late)} seeds; per seed {', '.join(f'{v:.2f}' for v in late)})"
+        )
     if figure is not None:
         import matplotlib
 
