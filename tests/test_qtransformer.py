@@ -495,3 +495,13 @@ def test_a_model_saved_before_action_repeat_loads_with_repeat_1(tmp_path):
                 content = json.dumps(data).encode()
             old.writestr(item, content)
     assert QTransformer.load(tmp_path / "old.zip").action_repeat == 1
+
+
+def test_gradient_clipping_bounds_the_step_of_the_online_network():
+    policy_kwargs = {**SMALL["policy_kwargs"], "optimizer_class": th.optim.SGD}
+    model = make_model(learning_rate=1.0, max_grad_norm=1e-3, policy_kwargs=policy_kwargs)
+    model.learn(SMALL["learning_starts"])  # a buffer, no update yet
+    before = [p.detach().clone() for p in model.q_net.parameters()]
+    model.train(1, SMALL["batch_size"])
+    step = th.cat([(p.detach() - b).flatten() for p, b in zip(model.q_net.parameters(), before, strict=True)])
+    assert 0 < step.norm() <= 1e-3 * 1.0001  # SGD with lr 1: the step is the clipped gradient

@@ -564,7 +564,7 @@ class QTransformer(OffPolicyAlgorithm):
             self.policy.optimizer.zero_grad()
             loss.backward()
             if self.max_grad_norm is not None:
-                th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+                th.nn.utils.clip_grad_norm_(self.q_net.parameters(), self.max_grad_norm)
             self.policy.optimizer.step()
             self._n_updates += 1
 
