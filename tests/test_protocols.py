@@ -118,6 +118,25 @@ def test_repeat2_holds_each_action_2_raw_steps_of_a_500_step_episode():
     assert PAPER.algo_kwargs(1)["action_repeat"] == 1
 
 
+def test_the_defaults_repeat_stores_what_repeat2s_env_repeat_stores():
+    """Before learning starts (same seed, 2 env steps per decision), both buffers hold the same decisions."""
+    decisions = 300  # more than one 250-decision episode, all random
+    inside = QTransformer(
+        "MlpPolicy", make_agents("reach-v3", 1, seed=0), seed=0, buffer_size=decisions, learning_starts=2 * decisions
+    )
+    inside.learn(2 * decisions)
+    repeat2 = get_protocol("repeat2")
+    env = make_agents("reach-v3", 1, seed=0, env_kwargs=repeat2.env_kwargs())
+    in_env = QTransformer(
+        "MlpPolicy", env, seed=0, buffer_size=decisions, learning_starts=decisions, **repeat2.algo_kwargs(1)
+    )
+    in_env.learn(decisions)
+    assert inside.replay_buffer.size() == in_env.replay_buffer.size() == decisions
+    for name in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts"):
+        inside_rows, in_env_rows = getattr(inside.replay_buffer, name), getattr(in_env.replay_buffer, name)
+        np.testing.assert_allclose(inside_rows, in_env_rows, rtol=1e-6, err_msg=name)  # rewards: float sums
+
+
 def test_paper_protocol_builds_the_paper_network():
     env = make_agents("reach-v3", 1, seed=0, env_kwargs=PAPER.env_kwargs())
     model = QTransformer("MlpPolicy", env, **PAPER.algo_kwargs(1))
