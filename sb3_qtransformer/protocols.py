@@ -15,9 +15,10 @@
   layer, two heads, no dropout) and a batch of 256 per agent: the variant that fits a CPU.
 - ``repeat2``: MetaWorld's own 500-step episodes (success if any step succeeds) with each action held
   for 2 raw steps (reward summed) and 2 gradient steps per decision, i.e. SAC's one update per raw env
-  step; budgets and the x-axis in raw env steps of one agent; otherwise QTransformer's defaults. The
-  defaults' decisions with the repeat in the env instead (evaluation repeats too), where it was measured
-  first (``docs/results.md``). Protocols whose env repeats set QTransformer's ``action_repeat`` to 1.
+  step; budgets and the x-axis in raw env steps of one agent; otherwise QTransformer's defaults but
+  ``reward_scale=1.0`` (what it was measured with). The defaults' decisions with the repeat in the env
+  instead (evaluation repeats too), where it was measured first (``docs/results.md``).
+  Protocols whose env repeats set QTransformer's ``action_repeat`` to 1.
 
 Where the seed code reuses one batch for a whole round of 100 updates, syncs agents only after
 whole episodes and divides the LR by n, the ``paper`` protocol draws a fresh batch for every gradient
@@ -38,7 +39,8 @@ class Protocol:
     :param max_episode_steps: raw env steps per episode (``None``: MetaWorld's 500)
     :param action_repeat: raw env steps per decision (reward summed)
     :param success: ``"any"`` (an episode succeeds if any step does) or ``"last"`` (its last step's)
-    :param reward_scale: factor on every reward the learner sees (evaluation reports the raw reward)
+    :param reward_scale: factor on every reward the learner sees (evaluation reports the raw reward;
+        ``None``: QTransformer's default)
     :param per_agent_budget: ``True``: budgets and the x-axis count raw env steps of one agent;
         ``False``: SB3 timesteps, all agents' decisions together
     :param batch_size_per_agent: batch size is this times the number of agents (``None``: as given)
@@ -51,7 +53,7 @@ class Protocol:
     max_episode_steps: int | None = None
     action_repeat: int = 1
     success: str = "any"
-    reward_scale: float = 1.0
+    reward_scale: float | None = None
     per_agent_budget: bool = False
     batch_size_per_agent: int | None = None
     learning_starts_per_agent: int | None = None
@@ -96,8 +98,8 @@ class Protocol:
             if callable(base):
                 raise ValueError(f"protocol {self.name!r} divides a constant learning_rate by the agents; got {base!r}")
             kwargs["learning_rate"] = float(base) / n_agents  # LR schedules then scale this base
-        if self.reward_scale != 1.0:
-            kwargs["reward_scale"] = self.reward_scale
+        if self.reward_scale is not None:
+            kwargs.setdefault("reward_scale", self.reward_scale)  # a reward_scale in hyperparams wins
         return kwargs
 
 
@@ -153,7 +155,10 @@ PAPER_SMALL = dataclasses.replace(
 )
 
 # MetaWorld's 500-step episodes, each action held for 2 raw steps, one update per raw env step.
-REPEAT2 = Protocol("repeat2", action_repeat=2, per_agent_budget=True, hyperparams={"gradient_steps": 2})
+# Its reward scale stays the 1.0 it was measured with (the defaults' 0.1 came later and was not run on it).
+REPEAT2 = Protocol(
+    "repeat2", action_repeat=2, reward_scale=1.0, per_agent_budget=True, hyperparams={"gradient_steps": 2}
+)
 
 PROTOCOLS: dict[str, Protocol] = {
     "default": Protocol("default"),

@@ -73,6 +73,7 @@ def test_paper_budget_batch_and_lr_per_agent_count(n_agents):
     kwargs = PAPER.algo_kwargs(n_agents, {"batch_size": 64, "learning_rate": 1e-3, "gamma": 0.9})
     assert kwargs["batch_size"] == 64 * n_agents and kwargs["gamma"] == 0.9
     assert kwargs["learning_rate"] == pytest.approx(1e-3)
+    assert kwargs["reward_scale"] == 0.5 and PAPER.algo_kwargs(n_agents, {"reward_scale": 1.0})["reward_scale"] == 1.0
     # the seed code's division by n, as a protocol option
     divided = dataclasses.replace(PAPER, lr_divided_by_agents=True)
     assert divided.algo_kwargs(n_agents)["learning_rate"] == pytest.approx(3e-4 / n_agents)
@@ -112,8 +113,9 @@ def test_repeat2_holds_each_action_2_raw_steps_of_a_500_step_episode():
     assert repeat2.sb3_timesteps(20_000, 1) == 10_000 and repeat2.sb3_timesteps(20_000, 4) == 40_000
     assert repeat2.x_per_timestep(1) == 2.0
     # the env repeats, so QTransformer must not repeat again (unless asked to)
-    assert repeat2.algo_kwargs(4) == {"action_repeat": 1, "gradient_steps": 2}
-    asked = {"gradient_steps": 1, "action_repeat": 3}
+    # (and it keeps the reward scale it was measured with; the defaults' is 0.1)
+    assert repeat2.algo_kwargs(4) == {"action_repeat": 1, "gradient_steps": 2, "reward_scale": 1.0}
+    asked = {"gradient_steps": 1, "action_repeat": 3, "reward_scale": 0.1}
     assert repeat2.algo_kwargs(1, asked) == asked
     assert PAPER.algo_kwargs(1)["action_repeat"] == 1
 

@@ -267,7 +267,7 @@ def test_solves_contextual_task_with_default_256_bins():
     """The same task at QTransformer's defaults (256 bins): the sign of a2 must follow c and a1."""
     model = QTransformer("MlpPolicy", ContextualProduct(), learning_starts=200, seed=0)
     assert model.n_bins == 256
-    model.learn(2000)
+    model.learn(3000)  # seeds 0-3 pass at reward_scale=0.1 (seed 0 fails at 2000 steps)
     for context in (-1.0, 1.0):
         action, _ = model.predict(np.array([context], np.float32), deterministic=True)
         assert context * action[0] * action[1] > 0.5  # a blind guess of the signs averages 0
