@@ -373,8 +373,8 @@ def test_bad_soft_arguments(kwargs, match):
 def test_other_backups_solve_contextual_task_with_256_bins(backup):
     """With the soft or the double backup the greedy policy still gets the sign of a2 from c and a1 (256 bins).
 
-    At the default ``reward_scale=0.1``, in 2,000 steps, the soft backup fails on seeds 0-2 (a learned alpha
-    starts at 1 against Q-values of order 0.1) and the double on seed 0, so this task keeps its rewards unscaled.
+    At the default ``reward_scale=0.1``, in 2,000 steps, the soft backup fails on seeds 0-2 (likely: its learned
+    alpha starts at 1 against Q-values of order 0.1) and the double on seed 0, so this task keeps its rewards unscaled.
     """
     model = QTransformer(
         "MlpPolicy",

@@ -155,9 +155,9 @@ class QTransformer(OffPolicyAlgorithm):
     :param same_step_target: network giving the within-step maxima of eq. 9 (dimension i < N):
         "online" (the online network's detached Q-values, already computed for the loss: no lag between
         dimensions) or "target" (the EMA target network, as Q-Transformer: one target lag per dimension)
-    :param reward_scale: factor on every reward in the targets (keeps Q-values in a range the network fits
-        and most TD errors inside the Huber loss's quadratic zone; 0.1 measured above 1.0 on MetaWorld,
-        ``docs/results.md``)
+    :param reward_scale: factor on every reward in the targets (keeps Q-values in a range the network fits;
+        0.1 measured above 1.0 on MetaWorld, ``docs/results.md``; rewards of order 1 in short episodes, or
+        ``backup="soft"``, may want 1.0)
     :param mc_return_bound: clamp the targets from below by the discounted return the data obtained
         (Q-Transformer's Monte-Carlo lower bound; valid for non-negative rewards, such as MetaWorld's)
     :param advantage_learning: weight ``k`` in [0, 1) of the advantage-learning operator (Bellemare et al.,
