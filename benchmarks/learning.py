@@ -27,6 +27,7 @@ from sb3_qtransformer import QTransformer
 from sb3_qtransformer.envs import make_agents
 from sb3_qtransformer.evaluation import EvalCSVCallback
 from sb3_qtransformer.protocols import PROTOCOLS, Protocol, get_protocol
+from sb3_qtransformer.schedules import SCHEDULES, LRScheduleCallback
 
 ALGOS = {"qtransformer": QTransformer, "sac": SAC}
 
@@ -41,6 +42,7 @@ def run(
     out_dir: Path,
     protocol: Protocol,
     qt_kwargs: dict,
+    lr_schedule: str | None = None,
 ) -> None:
     env = make_agents(task, 1, seed=seed, env_kwargs=protocol.env_kwargs())
     eval_env = make_agents(task, 1, seed=10_000 + seed, env_kwargs=protocol.env_kwargs())
@@ -59,7 +61,8 @@ def run(
         kwargs = {**protocol.algo_kwargs(1), **qt_kwargs}  # its defaults are the values above
     model = ALGOS[algo]("MlpPolicy", env, seed=seed, **kwargs)
     start = time.perf_counter()
-    model.learn(protocol.sb3_timesteps(steps, 1), callback=callback)
+    callbacks = [callback] if lr_schedule is None else [callback, LRScheduleCallback(lr_schedule)]
+    model.learn(protocol.sb3_timesteps(steps, 1), callback=callbacks)
     print(f"{algo} seed {seed}: {steps} steps in {time.perf_counter() - start:.0f}s", flush=True)
 
 
@@ -126,6 +129,9 @@ def main() -> None:
         help="raw env steps per decision on the protocol's episodes (reward summed); --steps still counts raw steps",
     )
     parser.add_argument("--qt-kwargs", type=json.loads, default={}, help="QTransformer kwargs on top, as JSON")
+    parser.add_argument(
+        "--lr-schedule", choices=SCHEDULES, default=None, help="LR schedule of section 4.2 for every algorithm run"
+    )
     parser.add_argument("--eval-freq", type=int, default=5_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)
@@ -141,7 +147,7 @@ def main() -> None:
     if args.action_repeat is not None:
         protocol = dataclasses.replace(protocol, action_repeat=args.action_repeat, per_agent_budget=True)
     args.out.mkdir(parents=True, exist_ok=True)
-    evaluation = (args.eval_freq, args.eval_episodes, args.out, protocol, args.qt_kwargs)
+    evaluation = (args.eval_freq, args.eval_episodes, args.out, protocol, args.qt_kwargs, args.lr_schedule)
     for seed in args.seeds:
         for algo in args.algos:
             run(algo, args.task, args.steps, seed, *evaluation)
