@@ -7,6 +7,8 @@ Files written to the run folder:
 - ``eval.csv``: step (the protocol's x-axis), mean_reward, std_reward, success_rate, wall_time_s,
   timesteps (SB3's count); clean reward, no noise
 - ``model.zip``: the latest checkpoint (saved after every evaluation and at the end)
+- ``replay.npz``: the replay buffer's filled rows, saved with the checkpoint, so a resumed run learns
+  from the data it had
 - ``centering.json``: with ``debias``, each agent's running reward mean, saved with the checkpoint
 - ``summary.json``: final success rate and reward, steps, wall time, steps/s
 """
@@ -16,6 +18,7 @@ import dataclasses
 import json
 import platform
 import time
+import warnings
 from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -28,8 +31,10 @@ from sb3_qtransformer.envs import check_backend, check_task, make_agents
 from sb3_qtransformer.evaluation import CSV_FIELDS, EvalCSVCallback
 from sb3_qtransformer.protocols import get_protocol
 from sb3_qtransformer.qtransformer import QTransformer
+from sb3_qtransformer.qtransformer.buffers import load_replay, save_replay
 from sb3_qtransformer.schedules import LRScheduleCallback, check_schedule_name
 
+REPLAY_FILE = "replay.npz"
 STEP_UNITS = {False: "steps", True: "env steps per agent"}
 PACKAGES = ("sb3-qtransformer", "stable-baselines3", "torch", "gymnasium", "metaworld", "numpy")
 
@@ -94,8 +99,8 @@ def package_versions() -> dict[str, str]:
 
 
 class SaveLatest(BaseCallback):
-    """Save the model to ``path`` (called after each evaluation), and the agents' reward-centering state
-    to ``centering_path`` when given."""
+    """Save the model to ``path`` and its replay buffer beside it (called after each evaluation), and the
+    agents' reward-centering state to ``centering_path`` when given."""
 
     def __init__(self, path: Path, centering_path: Path | None = None):
         super().__init__()
@@ -103,10 +108,17 @@ class SaveLatest(BaseCallback):
         self.centering_path = centering_path
 
     def _on_step(self) -> bool:
-        self.model.save(self.path)
+        save_checkpoint(self.model, self.path)
         if self.centering_path is not None:
             save_centering(self.training_env, self.centering_path)
         return True
+
+
+def save_checkpoint(model: QTransformer, path: Path) -> None:
+    """The model to ``path`` and its replay buffer's filled rows to ``replay.npz`` beside it."""
+    if model.replay_buffer is not None:
+        save_replay(model.replay_buffer, path.with_name(REPLAY_FILE), model.num_timesteps)
+    model.save(path)
 
 
 def save_centering(env, path: Path) -> None:
@@ -156,7 +168,7 @@ def train_run(
     and with ``asynchronous`` they play on their own while the learner trains (``AsyncQTransformer``).
 
     With ``resume`` (default), a folder holding a finished run is left as it is, one holding a
-    checkpoint goes on from it (weights, optimizer, step count; the replay buffer starts empty), and a
+    checkpoint goes on from it (weights, optimizer, step count, replay buffer), and a
     finished run asked for more ``timesteps`` is extended. A folder holding a run with other settings
     is an error rather than being overwritten.
     """
@@ -208,11 +220,18 @@ def train_run(
         if resume and model_path.exists():
             model = algorithm.load(model_path, env=env, device=config.device)
             _drop_rows_after(csv_path, model.num_timesteps)
+            replay_path = out / REPLAY_FILE
+            if model.replay_buffer is not None and replay_path.exists():
+                if not load_replay(model.replay_buffer, replay_path, model.num_timesteps):
+                    warnings.warn(
+                        f"{replay_path} is not from the checkpoint's step: resuming with an empty buffer", stacklevel=2
+                    )
             if centering_path is not None and centering_path.exists():  # the agents' running reward means
                 for index, state in enumerate(json.loads(centering_path.read_text())):
                     env.env_method("load_state_dict", state, indices=[index])
             if verbose:
-                print(f"resuming {out} from step {model.num_timesteps}")
+                held = 0 if model.replay_buffer is None else model.replay_buffer.size() * model.replay_buffer.n_envs
+                print(f"resuming {out} from step {model.num_timesteps} ({held} transitions in the replay buffer)")
         else:
             csv_path.unlink(missing_ok=True)
             hyperparams = protocol.algo_kwargs(config.agents, config.hyperparams)
@@ -243,7 +262,7 @@ def train_run(
         wall = time.perf_counter() - start
         if not evaluation.rows or evaluation.rows[-1]["timesteps"] != model.num_timesteps:
             evaluation.evaluate_now()  # the final evaluation, at the last step
-        model.save(model_path)
+        save_checkpoint(model, model_path)
         if centering_path is not None:
             save_centering(env, centering_path)
     finally:

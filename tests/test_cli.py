@@ -41,10 +41,12 @@ def test_train_end_to_end_then_resume(tmp_path, capsys):
     assert main(args + TINY) == 0
     assert (out / "model.zip").stat().st_mtime == mtime
 
-    # an interrupted run goes on from its checkpoint
+    # an interrupted run goes on from its checkpoint, with the replay buffer it had (150 decisions: repeat 2)
+    assert (out / "replay.npz").exists()
     (out / "summary.json").unlink()
     args[args.index("300")] = "450"
     assert main(args + TINY) == 0
+    assert "from step 300 (150 transitions in the replay buffer)" in capsys.readouterr().out
     assert pd.read_csv(out / "eval.csv")["step"].tolist() == [150, 300, 450]
     assert json.loads((out / "summary.json").read_text())["steps"] == 450
 

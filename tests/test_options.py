@@ -6,7 +6,12 @@ import pytest
 import torch as th
 
 from sb3_qtransformer import QTransformer
-from sb3_qtransformer.qtransformer.buffers import MCReturnNStepReplayBuffer, MCReturnReplayBuffer
+from sb3_qtransformer.qtransformer.buffers import (
+    MCReturnNStepReplayBuffer,
+    MCReturnReplayBuffer,
+    load_replay,
+    save_replay,
+)
 from sb3_qtransformer.qtransformer.policies import rbf_basis
 from sb3_qtransformer.qtransformer.precision import uses_bf16
 from tests.conftest import SMALL, SMALL_POLICY, ContextualProduct
@@ -97,6 +102,37 @@ def test_mc_returns_match_a_hand_computation(n_steps, cls):
     assert np.isneginf(buffer.mc_returns[200:225, 0]).all()  # unfinished episode: no bound yet
     sample = buffer.sample(16)
     assert sample.mc_returns.shape == (16, 1)
+
+
+@pytest.mark.parametrize("mc_return_bound", [False, True])
+def test_replay_round_trip_cuts_the_ongoing_episode(tmp_path, mc_return_bound):
+    kwargs = dict(mc_return_bound=mc_return_bound, gamma=0.9, learning_starts=50, batch_size=8)
+    kwargs["policy_kwargs"] = SMALL_POLICY
+    model = QTransformer("MlpPolicy", "Pendulum-v1", **kwargs)
+    model.learn(450)  # 225 decisions: two episodes of 100 ended, one under way
+    saved = model.replay_buffer
+    save_replay(saved, tmp_path / "replay.npz", model.num_timesteps)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["replay.npz"]
+
+    fresh = QTransformer("MlpPolicy", "Pendulum-v1", **kwargs)
+    assert not load_replay(fresh.replay_buffer, tmp_path / "replay.npz", num_timesteps=449)  # another checkpoint
+    assert fresh.replay_buffer.size() == 0
+    assert load_replay(fresh.replay_buffer, tmp_path / "replay.npz", num_timesteps=model.num_timesteps)
+    loaded = fresh.replay_buffer
+    assert loaded.pos == saved.pos == 225 and not loaded.full
+    for name in ("observations", "next_observations", "actions", "rewards"):
+        assert np.array_equal(getattr(loaded, name)[:225], getattr(saved, name)[:225])
+    # the episode under way ends at its last stored transition as a time-limit cut (bootstrapped)
+    assert loaded.dones[224, 0] == 1 and loaded.timeouts[224, 0] and not saved.dones[224, 0]
+    assert np.array_equal(loaded.dones[:224], saved.dones[:224])
+    if mc_return_bound:  # its returns are filled in up to the cut
+        rewards, running = saved.rewards[200:225, 0], 0.0
+        for step in reversed(range(25)):
+            running = rewards[step] + 0.9 * running
+        assert np.isneginf(saved.mc_returns[200, 0]) and loaded.mc_returns[200, 0] == pytest.approx(running, abs=1e-3)
+        assert np.array_equal(loaded.mc_returns[:200], saved.mc_returns[:200])
+    fresh.learn(100, reset_num_timesteps=False)  # trains on it and goes on filling after it
+    assert loaded.pos == 275
 
 
 def test_bf16_precision_trains_with_fp32_q_values():

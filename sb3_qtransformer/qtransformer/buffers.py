@@ -6,6 +6,8 @@ transition is known once its episode ends; until then it is ``-inf`` (no bound).
 time limit gives the return up to the cut, a lower bound where rewards are non-negative (MetaWorld's).
 """
 
+from pathlib import Path
+
 import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
@@ -77,3 +79,49 @@ class MCReturnReplayBuffer(MCReturnMixin, ReplayBuffer):
 
 class MCReturnNStepReplayBuffer(MCReturnMixin, NStepReplayBuffer):
     """SB3's ``NStepReplayBuffer`` with Monte-Carlo returns."""
+
+
+def save_replay(buffer: ReplayBuffer, path: str | Path, num_timesteps: int) -> None:
+    """Write the filled rows of ``buffer`` (every per-position array) to ``path`` (.npz), atomically.
+
+    SB3's ``save_replay_buffer`` pickles the whole preallocated buffer (about 340 MB for a 1M MetaWorld
+    buffer at any fill); this writes only what it holds. ``num_timesteps`` is the model's step count,
+    checked by ``load_replay``.
+    """
+    filled = buffer.buffer_size if buffer.full else buffer.pos
+    arrays = {
+        name: value[:filled]
+        for name, value in vars(buffer).items()
+        if isinstance(value, np.ndarray) and value.shape[:1] == (buffer.buffer_size,)
+    }
+    if isinstance(buffer, MCReturnMixin):
+        arrays["episode_lengths"] = buffer.episode_lengths
+    path = Path(path)
+    partial = path.with_name(path.stem + ".partial.npz")
+    np.savez(partial, pos=buffer.pos, full=buffer.full, num_timesteps=num_timesteps, **arrays)
+    partial.replace(path)
+
+
+def load_replay(buffer: ReplayBuffer, path: str | Path, num_timesteps: int) -> bool:
+    """Fill ``buffer`` from ``save_replay``'s file; False (buffer untouched) when it is from another step.
+
+    The envs start new episodes after a resume, so each env's last stored transition is marked as the
+    end of a time-limited episode (a cut, bootstrapped): n-step returns then never run into the next one.
+    """
+    with np.load(path) as saved:
+        if int(saved["num_timesteps"]) != num_timesteps:
+            return False
+        for name in saved.files:
+            if name not in ("pos", "full", "num_timesteps"):
+                getattr(buffer, name)[: len(saved[name])] = saved[name]
+        buffer.pos, buffer.full = int(saved["pos"]), bool(saved["full"])
+    if buffer.size() > 0:
+        last = (buffer.pos - 1) % buffer.buffer_size
+        ongoing = ~buffer.dones[last].astype(bool)
+        buffer.timeouts[last, ongoing] = True
+        buffer.dones[last, ongoing] = 1.0
+        if isinstance(buffer, MCReturnMixin):  # the cut episodes' returns, as at any episode end
+            for env_index in np.flatnonzero(ongoing):
+                buffer._fill_returns(env_index, last=last)
+            buffer.episode_lengths[:] = 0
+    return True
