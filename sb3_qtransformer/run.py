@@ -108,6 +108,7 @@ class SaveLatest(BaseCallback):
         self.centering_path = centering_path
 
     def _on_step(self) -> bool:
+        # SB3 stores a step's transition after its callbacks: a resume from here misses that one transition
         save_checkpoint(self.model, self.path)
         if self.centering_path is not None:
             save_centering(self.training_env, self.centering_path)
