@@ -85,8 +85,8 @@ def save_replay(buffer: ReplayBuffer, path: str | Path, num_timesteps: int) -> N
     """Write the filled rows of ``buffer`` (every per-position array) to ``path`` (.npz), atomically.
 
     SB3's ``save_replay_buffer`` pickles the whole preallocated buffer (about 340 MB for a 1M MetaWorld
-    buffer at any fill); this writes only what it holds. ``num_timesteps`` is the model's step count,
-    checked by ``load_replay``.
+    buffer at any fill); this writes only what it holds, compressed (MetaWorld's float64 observations
+    shrink about 3.5x). ``num_timesteps`` is the model's step count, checked by ``load_replay``.
     """
     filled = buffer.buffer_size if buffer.full else buffer.pos
     arrays = {
@@ -98,7 +98,7 @@ def save_replay(buffer: ReplayBuffer, path: str | Path, num_timesteps: int) -> N
         arrays["episode_lengths"] = buffer.episode_lengths
     path = Path(path)
     partial = path.with_name(path.stem + ".partial.npz")
-    np.savez(partial, pos=buffer.pos, full=buffer.full, num_timesteps=num_timesteps, **arrays)
+    np.savez_compressed(partial, pos=buffer.pos, full=buffer.full, num_timesteps=num_timesteps, **arrays)
     partial.replace(path)
 
 
