@@ -1,3 +1,5 @@
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -121,6 +123,15 @@ def test_compiled_decode_equals_eager_and_survives_save(tmp_path):
     assert not th.equal(updated, eager) and th.equal(compiled.q_net.greedy_bins(obs), updated)
     compiled.save(tmp_path / "m.zip")
     assert QTransformer.load(tmp_path / "m.zip").q_net.compile_decode
+
+
+def test_compiled_decode_of_a_wide_network_traces_no_cached_hardware_probe():
+    # width 128 under "auto" asks bf16_supported (functools.cache); torch.compile warned on tracing it
+    model = QTransformer("MlpPolicy", _SmallEnv(), policy_kwargs={"n_bins": 32, "d_model": 128, "compile_decode": True})
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model.q_net.greedy_bins(th.randn(2, 7))
+    assert not [w for w in caught if "lru_cache" in str(w.message)]
 
 
 def test_compile_failure_falls_back_to_eager(monkeypatch):

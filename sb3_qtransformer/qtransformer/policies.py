@@ -367,8 +367,9 @@ class QTransformerNetwork(BasePolicy):
             return self._greedy_bins(obs)
 
     def _greedy_bins(self, obs: PyTorchObs, temperature: float | None = None) -> th.Tensor:
-        # one-token steps: casts cost more than they save
-        bf16 = self.bf16() and batch_size(obs) >= BF16_MIN_DECODE_BATCH
+        # one-token steps: casts cost more than they save. The batch test first: torch.compile warns when
+        # it traces bf16()'s cached hardware probe, and small batches (the compiled ones) need not call it
+        bf16 = batch_size(obs) >= BF16_MIN_DECODE_BATCH and self.bf16()
         device = self.position_embedding.device
         with autocast(bf16, device):
             tokens = self.state_token(obs)  # (B, 1, D)
