@@ -1,6 +1,7 @@
-"""Defaults (qtransformer-rs01) minus SAC, paired by seed: last-50k and all-evaluation mean success, 95% CI.
+"""A QTransformer run (default: qtransformer-rs01, the defaults) minus SAC, paired by seed: last-50k and
+all-evaluation mean success, 95% CI.
 
-python paired_stats.py FOLDER 0,1,2,3,4,5,6
+python paired_stats.py FOLDER 0,1,2,3,4,5,6 [ALGO]
 """
 
 import sys
@@ -10,6 +11,7 @@ import pandas as pd
 from scipy import stats
 
 folder, seeds = sys.argv[1], [int(s) for s in sys.argv[2].split(",")]
+algo = sys.argv[3] if len(sys.argv) > 3 else "qtransformer-rs01"
 
 
 def mean_success(algo: str, seed: int, after: int) -> float:
@@ -18,7 +20,7 @@ def mean_success(algo: str, seed: int, after: int) -> float:
 
 
 for name, after in (("last 50k", 150_000), ("all 20", 0)):
-    qt = np.array([mean_success("qtransformer-rs01", s, after) for s in seeds])
+    qt = np.array([mean_success(algo, s, after) for s in seeds])
     sac = np.array([mean_success("sac", s, after) for s in seeds])
     diff = qt - sac
     half = stats.t.ppf(0.975, len(seeds) - 1) * diff.std(ddof=1) / np.sqrt(len(seeds))
