@@ -5,6 +5,9 @@ updates of every variant in turn, and the script prints each one's median ms and
 per-round ratio to the first variant (above 1: faster than the first).
 
   python benchmarks/ab_update.py --batch 256 --variants '{"loop": {"optimizer_kwargs": {"fused": false}}, "fused": {}}'
+
+``--sdpa-too`` also times every variant with its attention on SDPA (``attention.use_compiled = False``; the
+compiled product runs only for bf16 on CPU), as ``name/sdpa``.
 """
 
 import argparse
@@ -16,6 +19,7 @@ import torch as th
 
 from sb3_qtransformer import QTransformer
 from sb3_qtransformer.envs import make_agents
+from sb3_qtransformer.qtransformer import attention
 
 
 def main() -> None:
@@ -25,6 +29,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=12)
     parser.add_argument("--block", type=int, default=20, help="updates per timed block")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--sdpa-too", action="store_true", help="also time each variant with SDPA attention")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     env = make_agents("door-unlock-v3", 1, seed=0)
@@ -32,9 +37,13 @@ def main() -> None:
     for name, policy_kwargs in json.loads(args.variants).items():
         models[name] = QTransformer("MlpPolicy", env, seed=0, learning_starts=0, policy_kwargs=policy_kwargs)
         models[name].learn(300)  # a buffer to sample from
-    times: dict[str, list[float]] = {name: [] for name in models}
+    runs = [(name, model, True) for name, model in models.items()]
+    if args.sdpa_too:
+        runs += [(f"{name}/sdpa", model, False) for name, model in models.items()]
+    times: dict[str, list[float]] = {name: [] for name, _, _ in runs}
     for _ in range(args.rounds):
-        for name, model in models.items():
+        for name, model, compiled in runs:
+            attention.use_compiled = compiled
             model.train(2, args.batch)  # warm-up
             start = time.perf_counter()
             model.train(args.block, args.batch)

@@ -6,6 +6,7 @@ import pytest
 import torch as th
 
 from sb3_qtransformer import QTransformer
+from sb3_qtransformer.qtransformer import attention
 from sb3_qtransformer.qtransformer.policies import actions_to_bins, bins_to_actions
 
 
@@ -149,6 +150,67 @@ def test_compile_failure_falls_back_to_eager(monkeypatch):
     with th.inference_mode():
         assert th.equal(bins, model.q_net._greedy_bins(obs))
     assert not model.q_net.compile_decode  # eager from now on
+
+
+def _qkv(dtype=th.float32, seed=0):
+    generator = th.Generator().manual_seed(seed)
+    return [th.randn(3, 2, 4, 8, generator=generator).to(dtype).requires_grad_() for _ in range(3)]  # (B, heads, T, d)
+
+
+def test_written_out_attention_equals_sdpa_in_value_and_gradient():
+    written, reference = _qkv(), _qkv()
+    out = attention.written_out_attention(*written)
+    expected = th.nn.functional.scaled_dot_product_attention(*reference, is_causal=True)
+    th.testing.assert_close(out, expected)
+    weights = th.randn_like(out)
+    (out * weights).sum().backward()
+    (expected * weights).sum().backward()
+    for mine, theirs in zip(written, reference, strict=True):
+        th.testing.assert_close(mine.grad, theirs.grad)
+    dropped = attention.written_out_attention(*_qkv(), dropout_p=0.5)
+    assert not th.allclose(dropped, out)
+
+
+def test_bf16_attention_on_cpu_is_the_compiled_product_and_matches_fp32():
+    q, k, v = _qkv(th.bfloat16)
+    out = attention.causal_attention(q, k, v)
+    assert out.dtype == th.bfloat16 and attention.use_compiled
+    expected = th.nn.functional.scaled_dot_product_attention(q.float(), k.float(), v.float(), is_causal=True)
+    th.testing.assert_close(out.float(), expected, atol=2e-2, rtol=2e-2)  # bf16 rounding of the output only
+    out.float().sum().backward()
+    assert all(t.grad is not None and t.grad.isfinite().all() for t in (q, k, v))
+
+
+def test_bf16_training_runs_its_attention_through_the_compiled_product(monkeypatch):
+    shapes = []
+
+    def recording(q, k, v, dropout_p=0.0):  # stands in for the compiled product: runs eagerly, records the call
+        shapes.append((tuple(q.shape), q.dtype, dropout_p))
+        return attention.written_out_attention(q, k, v, dropout_p)
+
+    monkeypatch.setattr(attention, "_compiled_attention", recording)
+    kwargs = {"n_bins": 32, "precision": "bf16", "dropout": 0.1}
+    q_net = QTransformer("MlpPolicy", _SmallEnv(), policy_kwargs=kwargs, seed=1).q_net
+    q_net.set_training_mode(True)
+    q_taken, _ = q_net.taken_and_all_q_values(th.randn(8, 7), th.randint(0, 32, (8, 3)))
+    q_taken.sum().backward()
+    assert shapes == [((8, 2, 3, 32), th.bfloat16, 0.1)]  # (batch, heads, state + 2 action tokens, 64 / 2)
+    q_net.set_training_mode(False)
+    q_net.taken_and_all_q_values(th.randn(8, 7), th.randint(0, 32, (8, 3)))
+    assert shapes[1:] == [((8, 2, 3, 32), th.bfloat16, 0.0)]  # no dropout outside training
+
+
+def test_attention_compile_failure_falls_back_to_sdpa(monkeypatch):
+    def broken(*args, **kwargs):
+        raise RuntimeError("no C++ compiler")
+
+    monkeypatch.setattr(attention, "_compiled_attention", broken)
+    monkeypatch.setattr(attention, "use_compiled", True)
+    q, k, v = _qkv(th.bfloat16)
+    with pytest.warns(UserWarning, match="torch.compile failed .*no C\\+\\+ compiler.*using SDPA"):
+        out = attention.causal_attention(q, k, v)
+    assert not attention.use_compiled  # SDPA from now on
+    th.testing.assert_close(out, th.nn.functional.scaled_dot_product_attention(q, k, v, is_causal=True))
 
 
 def test_adam_is_fused_by_default_and_user_choices_stand():

@@ -16,6 +16,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, Flatten
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
+from sb3_qtransformer.qtransformer.attention import causal_attention
 from sb3_qtransformer.qtransformer.precision import BF16_MIN_DECODE_BATCH, autocast, check_precision, uses_bf16
 
 KVCache = list[tuple[th.Tensor, th.Tensor]]
@@ -118,9 +119,10 @@ class CausalSelfAttention(nn.Module):
             # One new query over the cache (greedy decoding): plain attention beats SDPA's overhead here
             weights = (q @ k.transpose(-2, -1)) * q.shape[-1] ** -0.5  # (B, heads, 1, T)
             y = weights.softmax(dim=-1) @ v
-        else:
-            dropout = self.dropout if self.training else 0.0
-            y = F.scaled_dot_product_attention(q, k, v, dropout_p=dropout, is_causal=kv_cache is None and seq > 1)
+        elif kv_cache is None and seq > 1:
+            y = causal_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0)
+        else:  # one token in training (nothing to mask), or a step over a cache
+            y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0)
         y = y.transpose(1, 2).reshape(batch, seq, d_model)  # (B, T, D)
         return self.proj(y), (k, v)
 
