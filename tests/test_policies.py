@@ -152,6 +152,16 @@ def test_compile_failure_falls_back_to_eager(monkeypatch):
     assert not model.q_net.compile_decode  # eager from now on
 
 
+def test_the_lone_state_token_gives_the_first_dimension_of_the_full_sequence():
+    # the targets' first dimension runs the state token alone (attention weight 1, no product): the same Q-values
+    q_net = QTransformer("MlpPolicy", _SmallEnv(), policy_kwargs={"n_bins": 32, "n_layers": 2}, seed=2).q_net
+    q_net.set_training_mode(False)
+    obs = th.randn(6, 7)
+    with th.no_grad():
+        _, all_bins = q_net.taken_and_all_q_values(obs, th.randint(0, 32, (6, 3)))  # (B, N, H, K)
+        th.testing.assert_close(q_net.first_dim_q_values(obs), all_bins[:, 0])
+
+
 def _qkv(dtype=th.float32, seed=0):
     generator = th.Generator().manual_seed(seed)
     return [th.randn(3, 2, 4, 8, generator=generator).to(dtype).requires_grad_() for _ in range(3)]  # (B, heads, T, d)

@@ -115,7 +115,9 @@ class CausalSelfAttention(nn.Module):
             # Incremental step: the new query sees every cached position and itself.
             k = th.cat([kv_cache[0], k], dim=2)
             v = th.cat([kv_cache[1], v], dim=2)
-        if seq == 1 and not self.training:
+        if seq == 1 and kv_cache is None and not self.training:
+            y = v  # a lone token attends only to itself, with weight 1 (the targets' first dimension)
+        elif seq == 1 and not self.training:
             # One new query over the cache (greedy decoding): plain attention beats SDPA's overhead here
             weights = (q @ k.transpose(-2, -1)) * q.shape[-1] ** -0.5  # (B, heads, 1, T)
             y = weights.softmax(dim=-1) @ v
