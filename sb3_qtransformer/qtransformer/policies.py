@@ -115,6 +115,7 @@ class CausalSelfAttention(nn.Module):
             # Incremental step: the new query sees every cached position and itself.
             k = th.cat([kv_cache[0], k], dim=2)
             v = th.cat([kv_cache[1], v], dim=2)
+        dropout = self.dropout if self.training else 0.0
         if seq == 1 and kv_cache is None and not self.training:
             y = v  # a lone token attends only to itself, with weight 1 (the targets' first dimension)
         elif seq == 1 and not self.training:
@@ -122,9 +123,9 @@ class CausalSelfAttention(nn.Module):
             weights = (q @ k.transpose(-2, -1)) * q.shape[-1] ** -0.5  # (B, heads, 1, T)
             y = weights.softmax(dim=-1) @ v
         elif kv_cache is None and seq > 1:
-            y = causal_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0)
+            y = causal_attention(q, k, v, dropout_p=dropout)
         else:  # one token in training (nothing to mask), or a step over a cache
-            y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0)
+            y = F.scaled_dot_product_attention(q, k, v, dropout_p=dropout)
         y = y.transpose(1, 2).reshape(batch, seq, d_model)  # (B, T, D)
         return self.proj(y), (k, v)
 
