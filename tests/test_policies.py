@@ -8,6 +8,7 @@ import torch as th
 from sb3_qtransformer import QTransformer
 from sb3_qtransformer.qtransformer import attention
 from sb3_qtransformer.qtransformer.policies import actions_to_bins, bins_to_actions
+from sb3_qtransformer.qtransformer.precision import BF16_MIN_DECODE_BATCH
 
 
 @pytest.mark.parametrize("n_bins", [2, 3, 16, 256])
@@ -126,12 +127,13 @@ def test_compiled_decode_equals_eager_and_survives_save(tmp_path):
     assert QTransformer.load(tmp_path / "m.zip").q_net.compile_decode
 
 
-def test_compiled_decode_of_a_wide_network_traces_no_cached_hardware_probe():
-    # width 128 under "auto" asks bf16_supported (functools.cache); torch.compile warned on tracing it
+@pytest.mark.parametrize("batch", [2, BF16_MIN_DECODE_BATCH])
+def test_compiled_decode_of_a_wide_network_traces_no_cached_hardware_probe(batch):
+    # width 128 under "auto" asks bf16_supported; torch.compile warned on tracing it when it was a functools.cache
     model = QTransformer("MlpPolicy", _SmallEnv(), policy_kwargs={"n_bins": 32, "d_model": 128, "compile_decode": True})
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        model.q_net.greedy_bins(th.randn(2, 7))
+        model.q_net.greedy_bins(th.randn(batch, 7))
     assert not [w for w in caught if "lru_cache" in str(w.message)]
 
 

@@ -372,8 +372,7 @@ class QTransformerNetwork(BasePolicy):
             return self._greedy_bins(obs)
 
     def _greedy_bins(self, obs: PyTorchObs, temperature: float | None = None) -> th.Tensor:
-        # one-token steps: casts cost more than they save. The batch test first: torch.compile warns when
-        # it traces bf16()'s cached hardware probe, and small batches (the compiled ones) need not call it
+        # one-token steps: casts cost more than they save, so small batches decode in fp32
         bf16 = batch_size(obs) >= BF16_MIN_DECODE_BATCH and self.bf16()
         device = self.position_embedding.device
         with autocast(bf16, device):

@@ -10,7 +10,6 @@ dominate). So ``"auto"`` turns it on for widths >= ``BF16_MIN_WIDTH`` and decode
 """
 
 import contextlib
-import functools
 from pathlib import Path
 
 import torch as th
@@ -20,9 +19,17 @@ BF16_MIN_WIDTH = 128  # "auto": narrower networks gain nothing from bf16 here
 BF16_MIN_DECODE_BATCH = 256  # greedy decoding of smaller batches runs in fp32
 
 
-@functools.cache
+_SUPPORTED: dict[str, bool] = {}  # device type -> bf16_supported (a dict, not functools.cache: Dynamo warns on those)
+
+
 def bf16_supported(device_type: str) -> bool:
     """Whether bf16 matmuls are fast on this device: AMX or AVX512-BF16 on CPU, bf16 support on CUDA."""
+    if device_type not in _SUPPORTED:
+        _SUPPORTED[device_type] = _probe_bf16(device_type)
+    return _SUPPORTED[device_type]
+
+
+def _probe_bf16(device_type: str) -> bool:
     if device_type == "cuda":
         return th.cuda.is_available() and th.cuda.is_bf16_supported()
     if device_type != "cpu":
