@@ -36,7 +36,8 @@ def test_incremental_argmax_equals_full_recompute(policy_kwargs):
     class Env(gym.Env):
         observation_space, action_space = obs_space, space
 
-    model = QTransformer("MlpPolicy", Env(), policy_kwargs={"n_bins": 32, **policy_kwargs}, seed=3)
+    # fp32: the cache's exactness (bf16 teacher forcing and the fp32 decode of small batches round apart)
+    model = QTransformer("MlpPolicy", Env(), policy_kwargs={"n_bins": 32, "precision": "fp32", **policy_kwargs}, seed=3)
     q_net = model.q_net
     # random weights give many distinct argmaxes
     obs = th.randn(64, 7)
@@ -156,7 +157,8 @@ def test_compile_failure_falls_back_to_eager(monkeypatch):
 
 def test_the_lone_state_token_gives_the_first_dimension_of_the_full_sequence():
     # the targets' first dimension runs the state token alone (attention weight 1, no product): the same Q-values
-    q_net = QTransformer("MlpPolicy", _SmallEnv(), policy_kwargs={"n_bins": 32, "n_layers": 2}, seed=2).q_net
+    kwargs = {"n_bins": 32, "n_layers": 2, "precision": "fp32"}  # fp32: equal, not equal to bf16 rounding
+    q_net = QTransformer("MlpPolicy", _SmallEnv(), policy_kwargs=kwargs, seed=2).q_net
     q_net.set_training_mode(False)
     obs = th.randn(6, 7)
     with th.no_grad():
@@ -201,7 +203,7 @@ def test_bf16_training_runs_its_attention_through_the_compiled_product(monkeypat
         return attention.written_out_attention(q, k, v, dropout_p)
 
     monkeypatch.setattr(attention, "_compiled_attention", recording)
-    kwargs = {"n_bins": 32, "precision": "bf16", "dropout": 0.1}
+    kwargs = {"n_bins": 32, "d_model": 64, "precision": "bf16", "dropout": 0.1}
     q_net = QTransformer("MlpPolicy", _SmallEnv(), policy_kwargs=kwargs, seed=1).q_net
     q_net.set_training_mode(True)
     q_taken, _ = q_net.taken_and_all_q_values(th.randn(8, 7), th.randint(0, 32, (8, 3)))

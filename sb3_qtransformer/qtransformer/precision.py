@@ -4,7 +4,7 @@ Weights stay fp32 (the optimizer's master copy); the final LayerNorm, the Q-head
 losses and the argmax over bins run in fp32, so Q-values keep fp32 resolution.
 
 Measured on a 2-core AMX Xeon (``benchmarks/speed.py``): bf16 speeds up an update of the paper's
-network (width 128, 2 layers) by about 20%, but not the default one (width 64), whose update is
+network (width 128, 2 layers) by about 20%, but not a width-64 one, whose update is
 bound by small element-wise ops, and it slows the one-token greedy decode at small batches (casts
 dominate). So ``"auto"`` turns it on for widths >= ``BF16_MIN_WIDTH`` and decodes small batches in fp32.
 """
