@@ -1,11 +1,13 @@
 """Where a trained MetaWorld policy fails: one JSON line per deterministic episode with the object's start position,
 success, and how close the hand came to the object; then success by the object's x position.
 
-Reads the task and seed from the run folder's ``config.json`` (``sb3-qtransformer train`` writes it), so the
-episodes come from the same MetaWorld task set the run was evaluated on:
+Reads the task and seed from the run folder's ``config.json`` (``sb3-qtransformer train`` writes it). The episodes
+come from the run's training task set (MetaWorld's 50 tasks drawn with the run's seed); ``--task-seed`` picks
+another, e.g. the seed + 10000 the run's evaluations used:
 
     python benchmarks/diagnose_failures.py benchmarks/results/width128/door-unlock-s2 --episodes 30 \
         --out benchmarks/results/diagnostics/failures/width128_door_unlock_s2.jsonl
+    python benchmarks/diagnose_failures.py --pool benchmarks/results/diagnostics/failures/width128_door_unlock_s*.jsonl
 """
 
 import argparse
@@ -48,33 +50,53 @@ def episode(model: QTransformer, env, reset_seed: int) -> dict:
     }
 
 
+def mean_or_nan(values: np.ndarray) -> float:
+    return float(values.mean()) if values.size else float("nan")
+
+
+def by_object_x(rows: list[dict], bin_width: float) -> None:
+    """Print success, and how close the hand came in successes and failures, per bin of the object's start x."""
+    x = np.array([row["object_x"] for row in rows])
+    success = np.array([row["success"] for row in rows])
+    closest = np.array([row["min_hand_to_object"] for row in rows])
+    print(f"success {success.mean():.2f} over {len(rows)} episodes")
+    for low in np.arange(np.floor(x.min() / bin_width) * bin_width, x.max(), bin_width):
+        inside = (x >= low) & (x < low + bin_width)
+        if inside.any():
+            hit, miss = (mean_or_nan(closest[inside & success]), mean_or_nan(closest[inside & ~success]))
+            print(
+                f"object x in [{low:+.2f}, {low + bin_width:+.2f}): success {success[inside].mean():.2f} "
+                f"({inside.sum()} episodes); closest hand-to-object: successes {hit:.3f} m, failures {miss:.3f} m"
+            )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("run", type=Path, help="run folder with model.zip and config.json")
+    parser.add_argument("run", type=Path, nargs="?", help="run folder with model.zip and config.json")
     parser.add_argument("--episodes", type=int, default=30)
     parser.add_argument("--out", type=Path, default=None, help="JSON lines (default: print only)")
     parser.add_argument("--bin-width", type=float, default=0.05, help="width of the object-x bins of the summary")
+    parser.add_argument("--task-seed", type=int, default=None, help="seed of the task set (default: the run's)")
+    parser.add_argument("--pool", type=Path, nargs="+", default=None, help="summarize these JSON-lines files together")
     args = parser.parse_args()
+    if args.pool is not None:
+        rows = [json.loads(line) for path in args.pool for line in path.read_text().splitlines()]
+        print(f"{len(args.pool)} files pooled")
+        by_object_x(rows, args.bin_width)
+        return
+    if args.run is None:
+        parser.error("give a run folder, or --pool FILES")
     th.set_num_threads(1)
     config = json.loads((args.run / "config.json").read_text())["config"]
     model = QTransformer.load(args.run / "model.zip", device="cpu")
-    env = make_metaworld_env(config["task"], seed=config["seed"])
+    env = make_metaworld_env(config["task"], seed=config["seed"] if args.task_seed is None else args.task_seed)
     rows = [episode(model, env, 1000 + i) for i in range(args.episodes)]
     env.close()
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text("".join(json.dumps(row) + "\n" for row in rows))
-    x = np.array([row["object_x"] for row in rows])
-    success = np.array([row["success"] for row in rows])
-    print(f"{args.run}: success {success.mean():.2f} over {len(rows)} episodes")
-    for low in np.arange(np.floor(x.min() / args.bin_width) * args.bin_width, x.max(), args.bin_width):
-        inside = (x >= low) & (x < low + args.bin_width)
-        if inside.any():
-            near = np.mean([row["min_hand_to_object"] for row, keep in zip(rows, inside, strict=True) if keep])
-            print(
-                f"object x in [{low:+.2f}, {low + args.bin_width:+.2f}): success {success[inside].mean():.2f} "
-                f"({inside.sum()} episodes), closest hand-to-object {near:.3f} m"
-            )
+    print(f"{args.run}:", end=" ")
+    by_object_x(rows, args.bin_width)
 
 
 if __name__ == "__main__":
