@@ -1,21 +1,28 @@
 """Where a trained MetaWorld policy fails: one JSON line per deterministic episode with the object's start position,
 success, and how close the hand came to the object; then success by the object's x position.
 
-Reads the task and seed from the run folder's ``config.json`` (``sb3-qtransformer train`` writes it). The episodes
-come from the run's training task set (MetaWorld's 50 tasks drawn with the run's seed); ``--task-seed`` picks
-another, e.g. the seed + 10000 the run's evaluations used:
+RUN is a folder of ``sb3-qtransformer train`` (``model.zip``; task and seed from its ``config.json``), or a model
+that ``benchmarks/learning.py --save-models`` wrote (``ALGO_seedS.zip``, QTransformer or SAC, with its
+``_vecnormalize.pkl`` beside it when it ran with ``--normalize-obs``; the task from ``--task``). The episodes come
+from the run's training task set (MetaWorld's 50 tasks drawn with the run's seed); ``--task-seed`` picks another,
+e.g. the seed + 10000 the runs' evaluations use:
 
     python benchmarks/diagnose_failures.py benchmarks/results/width128/door-unlock-s2 --episodes 30 \
         --out benchmarks/results/diagnostics/failures/width128_door_unlock_s2.jsonl
+    python benchmarks/diagnose_failures.py /tmp/q/du/sac_seed2.zip --task door-unlock-v3
     python benchmarks/diagnose_failures.py --pool benchmarks/results/diagnostics/failures/width128_door_unlock_s*.jsonl
 """
 
 import argparse
 import json
+import pickle
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import torch as th
+from stable_baselines3 import SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_qtransformer import QTransformer
 from sb3_qtransformer.envs import make_metaworld_env
@@ -23,12 +30,27 @@ from sb3_qtransformer.envs import make_metaworld_env
 OBJECT = slice(4, 7)  # MetaWorld v3 observations: hand (0:3), gripper (3), first object's position (4:7), ...
 
 
-def episode(model: QTransformer, env, reset_seed: int) -> dict:
+def load(run: Path, task: str) -> tuple[BaseAlgorithm, Callable[[np.ndarray], np.ndarray], str, int]:
+    """The model, its observation normalisation (identity without VecNormalize), task and seed of RUN."""
+    if run.is_dir():
+        config = json.loads((run / "config.json").read_text())["config"]
+        return QTransformer.load(run / "model.zip", device="cpu"), lambda obs: obs, config["task"], config["seed"]
+    algo, seed = run.stem.rsplit("_seed", 1)
+    model = (SAC if algo == "sac" else QTransformer).load(run, device="cpu")
+    stats = run.with_name(f"{run.stem}_vecnormalize.pkl")
+    if not stats.exists():
+        return model, lambda obs: obs, task, int(seed)
+    with stats.open("rb") as file:
+        vec_normalize = pickle.load(file)  # VecNormalize without its venv: normalize_obs needs only its statistics
+    return model, vec_normalize.normalize_obs, task, int(seed)
+
+
+def episode(model: BaseAlgorithm, normalize: Callable[[np.ndarray], np.ndarray], env, reset_seed: int) -> dict:
     obs, _ = env.reset(seed=reset_seed)
     start = obs[OBJECT].copy()
     hand_to_object, first_success, total, info, steps = [], None, 0.0, {}, 0
     for steps in range(1, 100_000):
-        action, _ = model.predict(obs, deterministic=True)
+        action, _ = model.predict(normalize(obs), deterministic=True)
         obs, reward, terminated, truncated, info = env.step(action)
         total += float(reward)
         hand_to_object.append(float(np.linalg.norm(obs[0:3] - obs[OBJECT])))
@@ -72,7 +94,8 @@ def by_object_x(rows: list[dict], bin_width: float) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("run", type=Path, nargs="?", help="run folder with model.zip and config.json")
+    parser.add_argument("run", type=Path, nargs="?", help="train's run folder, or learning.py's ALGO_seedS.zip")
+    parser.add_argument("--task", default="door-unlock-v3", help="task of an ALGO_seedS.zip (a run folder has its own)")
     parser.add_argument("--episodes", type=int, default=30)
     parser.add_argument("--out", type=Path, default=None, help="JSON lines (default: print only)")
     parser.add_argument("--bin-width", type=float, default=0.05, help="width of the object-x bins of the summary")
@@ -87,10 +110,9 @@ def main() -> None:
     if args.run is None:
         parser.error("give a run folder, or --pool FILES")
     th.set_num_threads(1)
-    config = json.loads((args.run / "config.json").read_text())["config"]
-    model = QTransformer.load(args.run / "model.zip", device="cpu")
-    env = make_metaworld_env(config["task"], seed=config["seed"] if args.task_seed is None else args.task_seed)
-    rows = [episode(model, env, 1000 + i) for i in range(args.episodes)]
+    model, normalize, task, seed = load(args.run, args.task)
+    env = make_metaworld_env(task, seed=seed if args.task_seed is None else args.task_seed)
+    rows = [episode(model, normalize, env, 1000 + i) for i in range(args.episodes)]
     env.close()
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)

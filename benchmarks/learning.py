@@ -22,6 +22,7 @@ from pathlib import Path
 import pandas as pd
 import torch as th
 from stable_baselines3 import SAC
+from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_qtransformer import QTransformer
 from sb3_qtransformer.envs import make_agents
@@ -43,9 +44,14 @@ def run(
     protocol: Protocol,
     qt_kwargs: dict,
     lr_schedule: str | None = None,
+    normalize_obs: bool = False,
+    save_model: bool = False,
 ) -> None:
     env = make_agents(task, 1, seed=seed, env_kwargs=protocol.env_kwargs())
     eval_env = make_agents(task, 1, seed=10_000 + seed, env_kwargs=protocol.env_kwargs())
+    if normalize_obs:  # running mean and s.d. of the observations; EvalCallback copies them to the eval env
+        env = VecNormalize(env, norm_obs=True, norm_reward=False)
+        eval_env = VecNormalize(eval_env, training=False, norm_obs=True, norm_reward=False)
     csv_path = out_dir / f"{algo}_seed{seed}.csv"
     csv_path.unlink(missing_ok=True)
     callback = EvalCSVCallback(
@@ -64,6 +70,10 @@ def run(
     callbacks = [callback] if lr_schedule is None else [callback, LRScheduleCallback(lr_schedule)]
     model.learn(protocol.sb3_timesteps(steps, 1), callback=callbacks)
     print(f"{algo} seed {seed}: {steps} steps in {time.perf_counter() - start:.0f}s", flush=True)
+    if save_model:  # for benchmarks/diagnose_failures.py
+        model.save(out_dir / f"{algo}_seed{seed}.zip")
+        if normalize_obs:
+            env.save(str(out_dir / f"{algo}_seed{seed}_vecnormalize.pkl"))
 
 
 def summarize(out_dir: Path, task: str, figure: Path | None) -> pd.DataFrame:
@@ -132,6 +142,10 @@ def main() -> None:
     parser.add_argument(
         "--lr-schedule", choices=SCHEDULES, default=None, help="LR schedule of section 4.2 for every algorithm run"
     )
+    parser.add_argument(
+        "--normalize-obs", action="store_true", help="SB3's VecNormalize on the observations (not rewards), every algo"
+    )
+    parser.add_argument("--save-models", action="store_true", help="save each final model as ALGO_seedS.zip in --out")
     parser.add_argument("--eval-freq", type=int, default=5_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)
@@ -150,7 +164,7 @@ def main() -> None:
     evaluation = (args.eval_freq, args.eval_episodes, args.out, protocol, args.qt_kwargs, args.lr_schedule)
     for seed in args.seeds:
         for algo in args.algos:
-            run(algo, args.task, args.steps, seed, *evaluation)
+            run(algo, args.task, args.steps, seed, *evaluation, args.normalize_obs, args.save_models)
     summarize(args.out, args.task, args.figure or args.out / "curves.png")
 
 
