@@ -9,6 +9,9 @@ action repeat 2, last-step success), ``--steps`` and ``--eval-freq`` count raw e
 protocol's x-axis does, QTransformer takes the protocol's hyperparameters and SAC keeps its defaults
 (batch 256, one update per decision; it sees the reward summed over the repeat, unscaled).
 
+``--normalize-obs`` runs every algorithm on SB3's ``VecNormalize`` of the observations (running mean and s.d.,
+rewards untouched); ``--save-models`` keeps each final model (for ``benchmarks/diagnose_failures.py``).
+
     python benchmarks/learning.py --task door-unlock-v3 --steps 50000 --seeds 0 1 2
     python benchmarks/learning.py --protocol paper --algos sac --steps 200000 --eval-freq 10000 --seeds 0 1 2
 """
