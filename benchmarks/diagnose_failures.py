@@ -27,7 +27,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from sb3_qtransformer import QTransformer
 from sb3_qtransformer.envs import make_metaworld_env
 
-OBJECT = slice(4, 7)  # MetaWorld v3 observations: hand (0:3), gripper (3), first object's position (4:7), ...
+HAND, OBJECT = slice(0, 3), slice(4, 7)  # MetaWorld v3 observations: hand, gripper (3), first object's position, ...
 
 
 def load(run: Path, task: str) -> tuple[BaseAlgorithm, Callable[[np.ndarray], np.ndarray], str, int]:
@@ -53,7 +53,7 @@ def episode(model: BaseAlgorithm, normalize: Callable[[np.ndarray], np.ndarray],
         action, _ = model.predict(normalize(obs), deterministic=True)
         obs, reward, terminated, truncated, info = env.step(action)
         total += float(reward)
-        hand_to_object.append(float(np.linalg.norm(obs[0:3] - obs[OBJECT])))
+        hand_to_object.append(float(np.linalg.norm(obs[HAND] - obs[OBJECT])))
         if info["success"] and first_success is None:
             first_success = steps
         if terminated or truncated:
