@@ -10,7 +10,9 @@ protocol's x-axis does, QTransformer takes the protocol's hyperparameters and SA
 (batch 256, one update per decision; it sees the reward summed over the repeat, unscaled).
 
 ``--normalize-obs`` runs every algorithm on SB3's ``VecNormalize`` of the observations (running mean and s.d.,
-rewards untouched); ``--save-models`` keeps each final model (for ``benchmarks/diagnose_failures.py``).
+rewards untouched); ``--obs-sd-floor F`` does so with ``VecNormalize(epsilon=F**2)``, so no dimension is divided by
+less than F (near-constant dimensions stay near 0 instead of being blown up); ``--save-models`` keeps each final
+model (for ``benchmarks/diagnose_failures.py``).
 
     python benchmarks/learning.py --task door-unlock-v3 --steps 50000 --seeds 0 1 2
     python benchmarks/learning.py --protocol paper --algos sac --steps 200000 --eval-freq 10000 --seeds 0 1 2
@@ -49,12 +51,16 @@ def run(
     lr_schedule: str | None = None,
     normalize_obs: bool = False,
     save_model: bool = False,
+    obs_sd_floor: float | None = None,
 ) -> None:
     env = make_agents(task, 1, seed=seed, env_kwargs=protocol.env_kwargs())
     eval_env = make_agents(task, 1, seed=10_000 + seed, env_kwargs=protocol.env_kwargs())
     if normalize_obs:  # running mean and s.d. of the observations; EvalCallback copies them to the eval env
-        env = VecNormalize(env, norm_obs=True, norm_reward=False)
-        eval_env = VecNormalize(eval_env, training=False, norm_obs=True, norm_reward=False)
+        normalize = {"norm_obs": True, "norm_reward": False}
+        if obs_sd_floor is not None:  # (obs - mean) / sqrt(var + epsilon)
+            normalize["epsilon"] = obs_sd_floor**2
+        env = VecNormalize(env, **normalize)
+        eval_env = VecNormalize(eval_env, training=False, **normalize)
     csv_path = out_dir / f"{algo}_seed{seed}.csv"
     csv_path.unlink(missing_ok=True)
     callback = EvalCSVCallback(
@@ -148,6 +154,9 @@ def main() -> None:
     parser.add_argument(
         "--normalize-obs", action="store_true", help="SB3's VecNormalize on the observations (not rewards), every algo"
     )
+    parser.add_argument(
+        "--obs-sd-floor", type=float, default=None, help="--normalize-obs with VecNormalize(epsilon=FLOOR**2)"
+    )
     parser.add_argument("--save-models", action="store_true", help="save each final model as ALGO_seedS.zip in --out")
     parser.add_argument("--eval-freq", type=int, default=5_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
@@ -156,6 +165,10 @@ def main() -> None:
     parser.add_argument("--figure", type=Path, default=None, help="PNG of the curves (default: curves.png in --out)")
     parser.add_argument("--summarize-only", action="store_true", help="only tabulate and plot the CSVs in --out")
     args = parser.parse_args()
+    if args.obs_sd_floor is not None:
+        if args.obs_sd_floor <= 0:
+            parser.error(f"--obs-sd-floor must be > 0, got {args.obs_sd_floor}")
+        args.normalize_obs = True
     if args.summarize_only:
         summarize(args.out, args.task, args.figure or args.out / "curves.png")
         return
@@ -167,7 +180,7 @@ def main() -> None:
     evaluation = (args.eval_freq, args.eval_episodes, args.out, protocol, args.qt_kwargs, args.lr_schedule)
     for seed in args.seeds:
         for algo in args.algos:
-            run(algo, args.task, args.steps, seed, *evaluation, args.normalize_obs, args.save_models)
+            run(algo, args.task, args.steps, seed, *evaluation, args.normalize_obs, args.save_models, args.obs_sd_floor)
     summarize(args.out, args.task, args.figure or args.out / "curves.png")
 
 
