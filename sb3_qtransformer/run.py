@@ -10,7 +10,8 @@ Files written to the run folder:
 - ``replay.npz``: the replay buffer's filled rows, saved with the checkpoint, so a resumed run learns
   from the data it had
 - ``centering.json``: with ``debias``, each agent's running reward mean, saved with the checkpoint
-- ``summary.json``: final success rate and reward, steps, wall time, steps/s
+- ``summary.json``: final success rate and reward, steps, and for this invocation (a resumed run counts from
+  ``resumed_from_step``) its wall time and x-axis steps per second
 """
 
 import csv
@@ -271,6 +272,7 @@ def train_run(
         eval_env.close()
 
     final = evaluation.rows[-1]
+    start_x = round(start_step * protocol.x_per_timestep(config.agents))  # where this invocation began, on the x-axis
     summary = {
         "task": config.task,
         "agents": config.agents,
@@ -279,8 +281,9 @@ def train_run(
         "timesteps": model.num_timesteps,
         "final_success_rate": final["success_rate"],
         "final_mean_reward": final["mean_reward"],
-        "wall_time_s": round(wall, 1),
-        "steps_per_s": round((model.num_timesteps - start_step) / max(wall, 1e-9), 1),
+        "resumed_from_step": start_x,
+        "wall_time_s": round(wall, 1),  # of this invocation
+        "steps_per_s": round((final["step"] - start_x) / max(wall, 1e-9), 1),  # x-axis units, this invocation
         "torch_threads": th.get_num_threads(),
         **agent_faults(model, env),
     }
@@ -304,9 +307,10 @@ def agent_faults(model, env) -> dict[str, Any]:
 def summary_line(summary: dict[str, Any], out_dir: str | Path) -> str:
     protocol = get_protocol(summary.get("protocol", "default"))
     label = "" if protocol.name == "default" else f"{protocol.name} protocol | "
+    resumed = f" (resumed at {summary['resumed_from_step']})" if summary.get("resumed_from_step") else ""
     return (
         f"{summary['task']} | {summary['agents']} agent(s) | {label}"
-        f"{summary['steps']} {STEP_UNITS[protocol.per_agent_budget]} in {summary['wall_time_s']:.0f}s "
+        f"{summary['steps']} {STEP_UNITS[protocol.per_agent_budget]}{resumed} in {summary['wall_time_s']:.0f}s "
         f"({summary['steps_per_s']:.0f} steps/s) | final success rate {summary['final_success_rate']:.2f}, "
         f"mean reward {summary['final_mean_reward']:.1f} | saved to {out_dir}"
     )

@@ -46,9 +46,13 @@ def test_train_end_to_end_then_resume(tmp_path, capsys):
     (out / "summary.json").unlink()
     args[args.index("300")] = "450"
     assert main(args + TINY) == 0
-    assert "from step 300 (150 transitions in the replay buffer)" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "from step 300 (150 transitions in the replay buffer)" in printed
+    assert "| 450 steps (resumed at 300) in " in printed  # the wall time and speed are this invocation's
     assert pd.read_csv(out / "eval.csv")["step"].tolist() == [150, 300, 450]
-    assert json.loads((out / "summary.json").read_text())["steps"] == 450
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == 450 and summary["resumed_from_step"] == 300
+    assert summary["steps_per_s"] == pytest.approx(150 / summary["wall_time_s"], rel=0.05, abs=0.2)
 
     # a finished run asked for more steps is extended
     args[args.index("450")] = "600"
