@@ -3,7 +3,8 @@
 - ``learn()`` env steps/s on door-unlock-v3, one process, same batch size (256), same update ratio
   (1 gradient step per env step) and same ``learning_starts``; median of ``--repeats`` alternating
   rounds, and the ratio QT / SAC, with the greedy decode eager (as in the first 20k steps) and
-  compiled (as `compile_decode="auto"` after them).
+  compiled (as `compile_decode="auto"` after them). ``--qt-kwargs`` changes QTransformer's side only,
+  to measure a candidate default (e.g. ``'{"batch_size": 512}'``) against SAC at batch 256.
 - FLOPs of one QTransformer update (counted by ``torch.utils.flop_counter``), its achieved GFLOP/s,
   and this machine's fp32 matmul peak measured with the same number of threads.
 - ``predict`` latency (deterministic) at batch 1 and at a batch of n agents, median over calls.
@@ -17,6 +18,7 @@
 """
 
 import argparse
+import json
 import platform
 import statistics
 import time
@@ -34,7 +36,7 @@ COMMON = {"batch_size": 256, "train_freq": 1, "gradient_steps": 1, "learning_sta
 
 
 def make(algo, seed=0, **kwargs):
-    return algo("MlpPolicy", make_agents("door-unlock-v3", 1, seed=seed), seed=seed, **COMMON, **kwargs)
+    return algo("MlpPolicy", make_agents("door-unlock-v3", 1, seed=seed), seed=seed, **kwargs)
 
 
 def learn_speed(model, steps: int) -> float:
@@ -54,14 +56,14 @@ def matmul_peak(size: int = 1024, repeats: int = 20, dtype: th.dtype = th.float3
 
 def update_flops(model: QTransformer) -> float:
     with FlopCounterMode(display=False) as counter:
-        model.train(1, COMMON["batch_size"])
+        model.train(1, model.batch_size)
     return counter.get_total_flops()
 
 
 def time_train(model, n: int = 50) -> float:
-    model.train(1, COMMON["batch_size"])
+    model.train(1, model.batch_size)
     start = time.perf_counter()
-    model.train(n, COMMON["batch_size"])
+    model.train(n, model.batch_size)
     return (time.perf_counter() - start) / n
 
 
@@ -143,6 +145,12 @@ def main() -> None:
     parser.add_argument("--updates-only", action="store_true", help="only the update-time tables")
     parser.add_argument("--predict-only", action="store_true", help="only the predict latency table")
     parser.add_argument("--learn-only", action="store_true", help="only the learn() env steps/s table")
+    parser.add_argument(
+        "--qt-kwargs",
+        type=json.loads,
+        default={},
+        help="QTransformer kwargs on top of the common ones in the learn() table, as JSON",
+    )
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     print(f"machine: {platform.processor() or platform.machine()}, torch {th.__version__}, threads {args.threads}")
@@ -151,10 +159,12 @@ def main() -> None:
         update_table()
         return
 
+    qt_kwargs = {**COMMON, **args.qt_kwargs}
+    compiled_policy = {**qt_kwargs.get("policy_kwargs", {}), "compile_decode": True}
     models = {
-        "qtransformer": make(QTransformer),  # compile_decode="auto": eager for the first 20k decodes
-        "qt-compiled": make(QTransformer, policy_kwargs={"compile_decode": True}),  # as "auto" after them
-        "sac": make(SAC),
+        "qtransformer": make(QTransformer, **qt_kwargs),  # compile_decode="auto": eager for the first 20k decodes
+        "qt-compiled": make(QTransformer, **{**qt_kwargs, "policy_kwargs": compiled_policy}),  # as "auto" after them
+        "sac": make(SAC, **COMMON),
     }
     if args.predict_only:
         predict_table(models["qtransformer"], models["sac"])
@@ -166,7 +176,8 @@ def main() -> None:
         for name, model in models.items():
             speeds[name].append(learn_speed(model, args.steps))
     median = {name: statistics.median(values) for name, values in speeds.items()}
-    print("\n## learn() env steps/s, door-unlock-v3, batch 256, 1 update per step (median of rounds)")
+    label = f"QT kwargs {json.dumps(args.qt_kwargs)} on top of " if args.qt_kwargs else ""
+    print(f"\n## learn() env steps/s, door-unlock-v3, {label}batch 256, 1 update per step (median of rounds)")
     for name, values in speeds.items():
         print(f"{name:13s} {median[name]:7.1f}   rounds: {', '.join(f'{v:.1f}' for v in values)}")
     print(f"ratio QT/SAC  {median['qtransformer'] / median['sac']:.2f} (decode eager, the first 20k steps)")
