@@ -3,8 +3,9 @@
 - ``learn()`` env steps/s on door-unlock-v3, one process, same batch size (256), same update ratio
   (1 gradient step per env step) and same ``learning_starts``; median of ``--repeats`` alternating
   rounds, and the ratio QT / SAC, with the greedy decode eager (as in the first 20k steps) and
-  compiled (as `compile_decode="auto"` after them). ``--qt-kwargs`` changes QTransformer's side only,
-  to measure a candidate default (e.g. ``'{"batch_size": 512}'``) against SAC at batch 256.
+  compiled (as `compile_decode="auto"` after them). ``--qt-kwargs`` changes QTransformer's side only
+  (here and in the predict table), to measure a candidate default (e.g. ``'{"batch_size": 512}'``)
+  against SAC at batch 256.
 - FLOPs of one QTransformer update (counted by ``torch.utils.flop_counter``), its achieved GFLOP/s,
   and this machine's fp32 matmul peak measured with the same number of threads.
 - ``predict`` latency (deterministic) at batch 1 and at a batch of n agents, median over calls.
@@ -117,10 +118,15 @@ def latency_ms(model, obs: np.ndarray, n: int = 300) -> float:
     return statistics.median(times) * 1e3
 
 
-def predict_table(qt, sac) -> None:
+def predict_table(qt, sac, qt_kwargs: dict) -> None:
     """Deterministic predict latency of QT (eager, and with ``compile_decode``) and SAC, same weights."""
-    compiled = QTransformer("MlpPolicy", qt.env, seed=0, **{**COMMON, "policy_kwargs": {"compile_decode": True}})
-    eager = QTransformer("MlpPolicy", qt.env, seed=0, **{**COMMON, "policy_kwargs": {"compile_decode": False}})
+    policy_kwargs = qt_kwargs.get("policy_kwargs", {})
+    compiled, eager = (
+        QTransformer(
+            "MlpPolicy", qt.env, seed=0, **{**qt_kwargs, "policy_kwargs": {**policy_kwargs, "compile_decode": on}}
+        )
+        for on in (True, False)
+    )
     for model in (compiled, eager):
         model.policy.load_state_dict(qt.policy.state_dict())
     print("\n## predict latency, deterministic (median ms); compiled = policy_kwargs compile_decode=True")
@@ -149,7 +155,7 @@ def main() -> None:
         "--qt-kwargs",
         type=json.loads,
         default={},
-        help="QTransformer kwargs on top of the common ones in the learn() table, as JSON",
+        help="QTransformer kwargs on top of the common ones (learn() and predict tables), as JSON",
     )
     args = parser.parse_args()
     th.set_num_threads(args.threads)
@@ -167,7 +173,7 @@ def main() -> None:
         "sac": make(SAC, **COMMON),
     }
     if args.predict_only:
-        predict_table(models["qtransformer"], models["sac"])
+        predict_table(models["qtransformer"], models["sac"], qt_kwargs)
         return
     for model in models.values():
         model.learn(COMMON["learning_starts"] + 200)  # fill the buffer past learning_starts, warm up
@@ -197,7 +203,7 @@ def main() -> None:
     print(f"QT achieved {achieved:.1f} GFLOP/s; fp32 matmul peak {peak:.1f} GFLOP/s ({100 * achieved / peak:.0f}%)")
     print(f"bf16 matmul peak {bf16_peak:.1f} GFLOP/s")
 
-    predict_table(qt, models["sac"])
+    predict_table(qt, models["sac"], qt_kwargs)
 
     update_table()
 
