@@ -118,14 +118,15 @@ def latency_ms(model, obs: np.ndarray, n: int = 300) -> float:
     return statistics.median(times) * 1e3
 
 
+def with_compile_decode(qt_kwargs: dict, compile_decode: bool) -> dict:
+    """``qt_kwargs`` with ``policy_kwargs["compile_decode"]`` set, its other policy kwargs kept."""
+    return {**qt_kwargs, "policy_kwargs": {**qt_kwargs.get("policy_kwargs", {}), "compile_decode": compile_decode}}
+
+
 def predict_table(qt, sac, qt_kwargs: dict) -> None:
     """Deterministic predict latency of QT (eager, and with ``compile_decode``) and SAC, same weights."""
-    policy_kwargs = qt_kwargs.get("policy_kwargs", {})
     compiled, eager = (
-        QTransformer(
-            "MlpPolicy", qt.env, seed=0, **{**qt_kwargs, "policy_kwargs": {**policy_kwargs, "compile_decode": on}}
-        )
-        for on in (True, False)
+        QTransformer("MlpPolicy", qt.env, seed=0, **with_compile_decode(qt_kwargs, on)) for on in (True, False)
     )
     for model in (compiled, eager):
         model.policy.load_state_dict(qt.policy.state_dict())
@@ -166,10 +167,9 @@ def main() -> None:
         return
 
     qt_kwargs = {**COMMON, **args.qt_kwargs}
-    compiled_policy = {**qt_kwargs.get("policy_kwargs", {}), "compile_decode": True}
     models = {
         "qtransformer": make(QTransformer, **qt_kwargs),  # compile_decode="auto": eager for the first 20k decodes
-        "qt-compiled": make(QTransformer, **{**qt_kwargs, "policy_kwargs": compiled_policy}),  # as "auto" after them
+        "qt-compiled": make(QTransformer, **with_compile_decode(qt_kwargs, True)),  # as "auto" after them
         "sac": make(SAC, **COMMON),
     }
     if args.predict_only:
