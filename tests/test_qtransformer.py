@@ -515,3 +515,17 @@ def test_gradient_clipping_bounds_the_step_of_the_online_network():
     model.train(1, SMALL["batch_size"])
     step = th.cat([(p.detach() - b).flatten() for p, b in zip(model.q_net.parameters(), before, strict=True)])
     assert 0 < step.norm() <= 1e-3 * 1.0001  # SGD with lr 1: the step is the clipped gradient
+
+
+@pytest.mark.parametrize("interval", [1, 3])
+def test_target_network_follows_eq_10_every_interval_updates(interval):
+    model = make_model(tau=0.25, target_update_interval=interval)
+    model.learn(SMALL["learning_starts"])  # a buffer, no update yet
+    for _ in range(2 * interval):
+        target = [p.detach().clone() for p in model.q_net_target.parameters()]
+        model.train(1, SMALL["batch_size"])
+        online = list(model.q_net.parameters())
+        updated = [0.75 * t + 0.25 * o for t, o in zip(target, online, strict=True)]
+        expected = target if model._n_updates % interval else updated
+        for got, want in zip(model.q_net_target.parameters(), expected, strict=True):
+            th.testing.assert_close(got.detach(), want.detach())
