@@ -392,7 +392,7 @@ class QTransformer(OffPolicyAlgorithm):
     @th.no_grad()
     def _update_target(self) -> None:
         """Eq. 10, theta' <- (1 - tau) theta' + tau theta, as one fused op over all tensors (SB3's
-        ``polyak_update`` loops over them in Python: ~7x slower on the default network)."""
+        ``polyak_update`` loops over them in Python: 3.5x the time, ``benchmarks/target_ema.py``)."""
         th._foreach_lerp_(list(self.q_net_target.parameters()), list(self.q_net.parameters()), self.tau)
 
     def _on_step(self) -> None:
