@@ -2,7 +2,8 @@
 
 Same env, batch size, update ratio (1 gradient step per env step) and eval protocol for both;
 each algorithm otherwise keeps its defaults. Prints one line per evaluation and a summary table,
-and writes every evaluation to ``--out`` (CSV: algo, seed, step, mean_reward, success_rate, ...).
+and writes every evaluation to ``--out`` (CSV: algo, seed, step, mean_reward, success_rate, ...), with the package
+versions and the CPU in ``versions.json`` there (the same seed gives another run on another machine).
 
 With ``--protocol paper`` (or ``paper-small``) both run on that protocol's env (200-step episodes,
 action repeat 2, last-step success), ``--steps`` and ``--eval-freq`` count raw env steps as the
@@ -33,6 +34,7 @@ from sb3_qtransformer import QTransformer
 from sb3_qtransformer.envs import make_agents
 from sb3_qtransformer.evaluation import EvalCSVCallback
 from sb3_qtransformer.protocols import PROTOCOLS, Protocol, get_protocol
+from sb3_qtransformer.run import package_versions
 from sb3_qtransformer.schedules import SCHEDULES, LRScheduleCallback
 
 ALGOS = {"qtransformer": QTransformer, "sac": SAC}
@@ -177,6 +179,7 @@ def main() -> None:
     if args.action_repeat is not None:
         protocol = dataclasses.replace(protocol, action_repeat=args.action_repeat, per_agent_budget=True)
     args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "versions.json").write_text(json.dumps(package_versions(), indent=2))  # runs differ across machines
     evaluation = (args.eval_freq, args.eval_episodes, args.out, protocol, args.qt_kwargs, args.lr_schedule)
     for seed in args.seeds:
         for algo in args.algos:

@@ -37,7 +37,7 @@ from sb3_qtransformer.schedules import LRScheduleCallback, check_schedule_name
 
 REPLAY_FILE = "replay.npz"
 STEP_UNITS = {False: "steps", True: "env steps per agent"}
-PACKAGES = ("sb3-qtransformer", "stable-baselines3", "torch", "gymnasium", "metaworld", "numpy")
+PACKAGES = ("sb3-qtransformer", "stable-baselines3", "torch", "gymnasium", "metaworld", "mujoco", "numpy")
 
 
 @dataclass
@@ -89,8 +89,20 @@ class RunConfig:
             raise ValueError(f"noise_std must be >= 0, got {self.noise_std}")
 
 
+def cpu_model() -> str:
+    """The host CPU's model name (Linux ``/proc/cpuinfo``), else what ``platform`` knows."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def package_versions() -> dict[str, str]:
-    found = {"python": platform.python_version()}
+    """Python's and :data:`PACKAGES`' versions and the CPU: what a run's numbers may depend on across machines."""
+    found = {"python": platform.python_version(), "cpu": cpu_model()}
     for name in PACKAGES:
         try:
             found[name] = version(name)

@@ -34,6 +34,7 @@ def test_train_end_to_end_then_resume(tmp_path, capsys):
     assert evals["success_rate"].between(0, 1).all()
     config = json.loads((out / "config.json").read_text())
     assert config["config"]["task"] == "door-unlock-v3" and "torch" in config["versions"]
+    assert config["versions"]["mujoco"] != "not installed" and config["versions"]["cpu"]  # runs differ across hosts
     assert QTransformer.load(out / "model.zip").num_timesteps == 300
 
     # a finished run is left alone
