@@ -36,7 +36,7 @@ def load(run: Path, task: str) -> tuple[BaseAlgorithm, Callable[[np.ndarray], np
         config = json.loads((run / "config.json").read_text())["config"]
         return QTransformer.load(run / "model.zip", device="cpu"), lambda obs: obs, config["task"], config["seed"]
     algo, seed = run.stem.rsplit("_seed", 1)
-    model = (SAC if algo == "sac" else QTransformer).load(run, device="cpu")
+    model = (SAC if algo.startswith("sac") else QTransformer).load(run, device="cpu")  # sac, sac-rerun, ...
     stats = run.with_name(f"{run.stem}_vecnormalize.pkl")
     if not stats.exists():
         return model, lambda obs: obs, task, int(seed)
