@@ -183,6 +183,9 @@ class QTransformerNetwork(BasePolicy):
         been decoded ``COMPILE_DECODE_AFTER`` times eagerly, so only long runs pay the compile; ``False``: never
     :param act_on: twin heads only: the greedy decode's argmax is over their "min" (the targets' value)
         or their "mean" (the seed code's: half the variance of one head's fitting error)
+    :param per_dim_heads: one Q-head (output layer) per action dimension instead of one shared by all
+        positions: the small default body's outputs at the N positions are nearly parallel (cosine 0.99
+        on trained door-unlock models), so a shared head gives every dimension almost the same Q-curve
     :param normalize_images: as in SB3
     """
 
@@ -208,6 +211,7 @@ class QTransformerNetwork(BasePolicy):
         precision: str = "auto",
         compile_decode: bool | str = "auto",
         act_on: str = "min",
+        per_dim_heads: bool = False,
         normalize_images: bool = True,
     ):
         super().__init__(
@@ -236,7 +240,8 @@ class QTransformerNetwork(BasePolicy):
         self.blocks = nn.ModuleList([TransformerBlock(d_model, n_heads, ff_mult, dropout) for _ in range(n_layers)])
         self.ln_final = nn.LayerNorm(d_model)
         n_outputs = n_bins if self.bin_basis is None else self.bin_basis
-        self.advantage_head = nn.Linear(d_model, n_q_heads * n_outputs)
+        self.per_dim_heads = bool(per_dim_heads)
+        self.advantage_head = nn.Linear(d_model, (self.n_dims if self.per_dim_heads else 1) * n_q_heads * n_outputs)
         self.value_head = nn.Linear(d_model, n_q_heads) if dueling else None
         if self.bin_basis is not None:
             self.register_buffer("basis", rbf_basis(n_bins, self.bin_basis).T.contiguous(), persistent=False)  # (M, K)
@@ -265,18 +270,34 @@ class QTransformerNetwork(BasePolicy):
         """Whether the transformer body runs under bf16 autocast (the Q-head never does)."""
         return uses_bf16(self.precision, self.position_embedding.device, self.position_embedding.shape[1])
 
-    def q_head(self, hidden: th.Tensor) -> th.Tensor:
-        """(B, T, D) -> Q-values (B, T, H, K), in fp32."""
-        hidden = self.ln_final(hidden.float())
+    def head_weights(self, first_dim: int, n_tokens: int) -> tuple[th.Tensor, th.Tensor]:
+        """The advantage head for positions ``first_dim..first_dim+T-1``: weight (O, D) and bias (O,) when
+        shared, (T, O, D) and (T, O) with ``per_dim_heads``."""
         weight, bias = self.advantage_head.weight, self.advantage_head.bias
+        if not self.per_dim_heads:
+            return weight, bias
+        positions = slice(first_dim, first_dim + n_tokens)
+        return weight.unflatten(0, (self.n_dims, -1))[positions], bias.unflatten(0, (self.n_dims, -1))[positions]
+
+    @staticmethod
+    def apply_head(hidden: th.Tensor, weight: th.Tensor, bias: th.Tensor) -> th.Tensor:
+        """(B, T, D) -> (B, T, O) through a shared (O, D) or a per-position (T, O, D) head."""
+        if weight.dim() == 2:
+            return F.linear(hidden, weight, bias)
+        return th.einsum("btd,tod->bto", hidden, weight) + bias
+
+    def q_head(self, hidden: th.Tensor, first_dim: int = 0) -> th.Tensor:
+        """(B, T, D) at the positions of dimensions ``first_dim..`` -> Q-values (B, T, H, K), in fp32."""
+        hidden = self.ln_final(hidden.float())
+        weight, bias = self.head_weights(first_dim, hidden.shape[1])
         if self.bin_basis is not None and hidden.shape[:-1].numel() < self.n_bins:  # few tokens (acting)
-            coefficients = F.linear(hidden, weight, bias).unflatten(-1, (self.n_q_heads, -1))  # (B, T, H, M)
+            coefficients = self.apply_head(hidden, weight, bias).unflatten(-1, (self.n_q_heads, -1))  # (B, T, H, M)
             advantages = coefficients @ self.basis  # (B, T, H, K)
         else:
             if self.bin_basis is not None:  # many tokens (training): fold the basis into the head weights
-                weight = (self.basis.T @ weight.unflatten(0, (self.n_q_heads, -1))).flatten(0, 1)  # (K,M)@(H,M,D)
-                bias = (bias.unflatten(0, (self.n_q_heads, -1)) @ self.basis).flatten()  # (H,M)@(M,K)
-            advantages = F.linear(hidden, weight, bias).unflatten(-1, (self.n_q_heads, self.n_bins))  # (B, T, H, K)
+                weight = (self.basis.T @ weight.unflatten(-2, (self.n_q_heads, -1))).flatten(-3, -2)  # (K,M)@(.,H,M,D)
+                bias = (bias.unflatten(-1, (self.n_q_heads, -1)) @ self.basis).flatten(-2)  # (., H, M) @ (M, K)
+            advantages = self.apply_head(hidden, weight, bias).unflatten(-1, (self.n_q_heads, self.n_bins))
         if self.value_head is None:
             return advantages
         values = self.value_head(hidden).unsqueeze(-1)  # (B, T, H, 1)
@@ -320,7 +341,8 @@ class QTransformerNetwork(BasePolicy):
             index = action_bins[:, :, None, None].expand(-1, -1, self.n_q_heads, 1)
             return q_values.gather(dim=3, index=index).squeeze(3), q_values
         hidden = self.ln_final(self._teacher_forced_hidden(obs, action_bins).float())  # (B, N, D)
-        coefficients = self.advantage_head(hidden).unflatten(-1, (self.n_q_heads, -1))  # (B, N, H, M)
+        coefficients = self.apply_head(hidden, *self.head_weights(0, self.n_dims))  # (B, N, H * M)
+        coefficients = coefficients.unflatten(-1, (self.n_q_heads, -1))  # (B, N, H, M)
         basis = self.basis  # (M, K); dueling: Q = V + A - mean(A) = V + c . (basis - its mean over bins)
         values = None if self.value_head is None else self.value_head(hidden)  # (B, N, H)
         if values is not None:
@@ -382,7 +404,7 @@ class QTransformerNetwork(BasePolicy):
         for dim in range(self.n_dims):
             with autocast(bf16, device):
                 hidden, kv_caches = self._run_blocks(tokens, kv_caches)
-            q_heads = self.q_head(hidden)[:, 0]  # (B, H, K)
+            q_heads = self.q_head(hidden, first_dim=dim)[:, 0]  # (B, H, K)
             q_values = q_heads.amin(dim=1) if self.act_on == "min" else q_heads.mean(dim=1)  # (B, K)
             if temperature is not None:  # Gumbel-max: argmax(Q + alpha * Gumbel noise) ~ softmax(Q / alpha)
                 q_values = q_values - temperature * th.empty_like(q_values).exponential_().log()
@@ -410,6 +432,7 @@ class QTransformerNetwork(BasePolicy):
             precision=self.precision,
             compile_decode=self.compile_decode,
             act_on=self.act_on,
+            per_dim_heads=self.per_dim_heads,
         )
         return data
 
@@ -441,6 +464,7 @@ class QTransformerPolicy(BasePolicy):
         size. ``"auto"`` (default): compile a batch size after ``COMPILE_DECODE_AFTER`` eager decodes of it;
         ``True``: at once; ``False``: never
     :param act_on: "min" or "mean" of the twin Q-heads for the greedy argmax (targets always use the min)
+    :param per_dim_heads: one output layer per action dimension instead of one shared by all positions
     :param features_extractor_class: SB3 features extractor class
     :param features_extractor_kwargs: its keyword arguments
     :param normalize_images: as in SB3
@@ -471,6 +495,7 @@ class QTransformerPolicy(BasePolicy):
         precision: str = "auto",
         compile_decode: bool | str = "auto",
         act_on: str = "min",
+        per_dim_heads: bool = False,
         features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
         features_extractor_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
@@ -513,6 +538,7 @@ class QTransformerPolicy(BasePolicy):
             "precision": check_precision(precision),
             "compile_decode": check_compile_decode(compile_decode),
             "act_on": act_on,
+            "per_dim_heads": bool(per_dim_heads),
             "normalize_images": normalize_images,
         }
         self._build(lr_schedule)
