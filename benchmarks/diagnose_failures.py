@@ -45,12 +45,26 @@ def load(run: Path, task: str) -> tuple[BaseAlgorithm, Callable[[np.ndarray], np
     return model, vec_normalize.normalize_obs, task, int(seed)
 
 
+def first_dim_q(model: BaseAlgorithm, obs: np.ndarray) -> np.ndarray | None:
+    """QTransformer only: the greedy decode's Q-values of the first action dimension over its bins, (K,)."""
+    if not isinstance(model, QTransformer):
+        return None
+    with th.no_grad():
+        q_values = model.q_net.first_dim_q_values(model.policy.obs_to_tensor(obs)[0])  # (1, H, K)
+    return q_values.amin(dim=1)[0].numpy()
+
+
 def episode(model: BaseAlgorithm, normalize: Callable[[np.ndarray], np.ndarray], env, reset_seed: int) -> dict:
     obs, _ = env.reset(seed=reset_seed)
     start = obs[OBJECT].copy()
     hand_to_object, first_success, total, info, steps = [], None, 0.0, {}, 0
+    alike, q_spreads, q_maxima = [], [], []  # per step: action dims within 0.1 of each other; first-dim Q
     for steps in range(1, 100_000):
         action, _ = model.predict(normalize(obs), deterministic=True)
+        alike.append(float(np.ptp(action) < 0.1))
+        if (q_first := first_dim_q(model, normalize(obs))) is not None:
+            q_spreads.append(float(np.ptp(q_first)))
+            q_maxima.append(float(q_first.max()))
         obs, reward, terminated, truncated, info = env.step(action)
         total += float(reward)
         hand_to_object.append(float(np.linalg.norm(obs[HAND] - obs[OBJECT])))
@@ -69,18 +83,30 @@ def episode(model: BaseAlgorithm, normalize: Callable[[np.ndarray], np.ndarray],
         "final_obj_to_target": round(float(info.get("obj_to_target", np.nan)), 4),
         "reward": round(total, 1),
         "steps": steps,
+        "action_dims_alike": round(float(np.mean(alike)), 3),
+        **({"q_first_spread": round(float(np.mean(q_spreads)), 4)} if q_spreads else {}),
+        **({"q_first_max": round(float(np.mean(q_maxima)), 3)} if q_maxima else {}),
     }
 
 
 def mean_or_nan(values: np.ndarray) -> float:
+    values = values[~np.isnan(values)]
     return float(values.mean()) if values.size else float("nan")
 
 
+def column(rows: list[dict], key: str) -> np.ndarray:
+    """One field of every row (NaN where a row lacks it: files written before it existed, or SAC's Q)."""
+    return np.array([row.get(key, np.nan) for row in rows], dtype=float)
+
+
 def by_object_x(rows: list[dict], bin_width: float) -> None:
-    """Print success, and how close the hand came in successes and failures, per bin of the object's start x."""
+    """Print success, and how close the hand came in successes and failures, per bin of the object's start x;
+    then, where the rows have them, the fraction of steps with all action dims alike and the first dimension's
+    Q-values (spread over bins, and maximum: the action gap and the value the greedy decode sees)."""
     x = np.array([row["object_x"] for row in rows])
     success = np.array([row["success"] for row in rows])
     closest = np.array([row["min_hand_to_object"] for row in rows])
+    extras = {key: column(rows, key) for key in ("action_dims_alike", "q_first_spread", "q_first_max")}
     print(f"success {success.mean():.2f} over {len(rows)} episodes")
     for low in np.arange(np.floor(x.min() / bin_width) * bin_width, x.max(), bin_width):
         inside = (x >= low) & (x < low + bin_width)
@@ -90,6 +116,10 @@ def by_object_x(rows: list[dict], bin_width: float) -> None:
                 f"object x in [{low:+.2f}, {low + bin_width:+.2f}): success {success[inside].mean():.2f} "
                 f"({inside.sum()} episodes); closest hand-to-object: successes {hit:.3f} m, failures {miss:.3f} m"
             )
+            for key, values in extras.items():
+                if not np.isnan(values[inside]).all():
+                    hit, miss = mean_or_nan(values[inside & success]), mean_or_nan(values[inside & ~success])
+                    print(f"    {key}: successes {hit:.3f}, failures {miss:.3f}")
 
 
 def main() -> None:
