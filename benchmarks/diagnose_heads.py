@@ -8,6 +8,7 @@ Q-curve, and so similar greedy actions; ``per_dim_heads=True`` gives each dimens
 
     python benchmarks/diagnose_heads.py \
         benchmarks/results/learning_door_unlock_same_host/qtransformer-rerun_seed{0,5}.zip
+    python benchmarks/diagnose_heads.py --untrained 0 1      # fresh networks, for comparison
 """
 
 import argparse
@@ -37,16 +38,21 @@ def step_stats(model: QTransformer, obs: np.ndarray, action: np.ndarray) -> tupl
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("models", type=Path, nargs="+", help="ALGO_seedS.zip of learning.py")
+    parser.add_argument("models", type=Path, nargs="*", help="ALGO_seedS.zip of learning.py")
+    parser.add_argument("--untrained", type=int, nargs="*", default=[], help="also fresh networks of these seeds")
     parser.add_argument("--task", default="door-unlock-v3")
     parser.add_argument("--episodes", type=int, default=4)
     parser.add_argument("--steps", type=int, default=120, help="steps per episode")
     args = parser.parse_args()
     th.set_num_threads(1)
-    for path in args.models:
-        model = QTransformer.load(path, device="cpu")
-        seed = int(path.stem.rsplit("_seed", 1)[1])
+    runs = [(str(path), int(path.stem.rsplit("_seed", 1)[1])) for path in args.models]
+    runs += [(f"untrained seed {seed}", seed) for seed in args.untrained]
+    for name, seed in runs:
         env = make_metaworld_env(args.task, seed=seed)
+        if name.startswith("untrained"):
+            model = QTransformer("MlpPolicy", env, seed=seed, device="cpu")
+        else:
+            model = QTransformer.load(name, device="cpu")
         cosines, correlations, alike = [], [], []
         for reset_seed in range(1000, 1000 + args.episodes):
             obs, _ = env.reset(seed=reset_seed)
@@ -61,7 +67,7 @@ def main() -> None:
         alike_steps = np.array(alike)
         cos, corr = np.array(cosines), np.array(correlations)
         print(
-            f"{path} (per_dim_heads={model.q_net.per_dim_heads}): action dims alike at {alike_steps.mean():.2f} of "
+            f"{name} (per_dim_heads={model.q_net.per_dim_heads}): action dims alike at {alike_steps.mean():.2f} of "
             f"{len(alike)} steps; head-input cosine of consecutive positions {np.round(cos.mean(0), 3)}; "
             f"Q-curve correlation of consecutive dims {np.round(corr.mean(0), 2)} "
             f"(alike steps {np.round(corr[alike_steps].mean(0), 2) if alike_steps.any() else 'none'})"
