@@ -510,6 +510,8 @@ class QTransformerPolicy(BasePolicy):
             raise ValueError(f"advantage_scale must be > 0, got {advantage_scale!r}")
         if not isinstance(n_q_heads, (int, np.integer)) or n_q_heads < 1:
             raise ValueError(f"n_q_heads must be an integer >= 1 (2: twin Q-heads), got {n_q_heads!r}")
+        if not isinstance(per_dim_heads, (bool, np.bool_)):
+            raise ValueError(f"per_dim_heads must be True or False, got {per_dim_heads!r}")
         super().__init__(
             observation_space,
             action_space,
