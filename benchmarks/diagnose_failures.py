@@ -60,9 +60,10 @@ def episode(model: BaseAlgorithm, normalize: Callable[[np.ndarray], np.ndarray],
     hand_to_object, first_success, total, info, steps = [], None, 0.0, {}, 0
     alike, q_spreads, q_maxima = [], [], []  # per step: action dims within 0.1 of each other; first-dim Q
     for steps in range(1, 100_000):
-        action, _ = model.predict(normalize(obs), deterministic=True)
+        model_obs = normalize(obs)
+        action, _ = model.predict(model_obs, deterministic=True)
         alike.append(float(np.ptp(action) < 0.1))
-        if (q_first := first_dim_q(model, normalize(obs))) is not None:
+        if (q_first := first_dim_q(model, model_obs)) is not None:
             q_spreads.append(float(np.ptp(q_first)))
             q_maxima.append(float(q_first.max()))
         obs, reward, terminated, truncated, info = env.step(action)

@@ -28,9 +28,10 @@ def step_stats(model: QTransformer, obs: np.ndarray, action: np.ndarray) -> tupl
     with th.no_grad():
         obs_tensor = model.policy.obs_to_tensor(obs)[0]
         bins = actions_to_bins(th.as_tensor(model.policy.scale_action(action))[None], net.n_bins)  # (1, N)
-        hidden = net.ln_final(net._teacher_forced_hidden(obs_tensor, bins).float())[0]  # (N, D)
+        body = net._teacher_forced_hidden(obs_tensor, bins)  # (1, N, D), one forward pass for both figures
+        q_curves = net.q_head(body).amin(dim=2)[0].numpy()  # (N, K)
+        hidden = net.ln_final(body.float())[0]  # (N, D): what the head reads
         hidden = th.nn.functional.normalize(hidden - hidden.mean(dim=-1, keepdim=True), dim=-1)
-        q_curves = net(obs_tensor, bins).amin(dim=2)[0].numpy()  # (N, K)
     cosines = (hidden[:-1] * hidden[1:]).sum(dim=-1).numpy()
     correlations = np.array([np.corrcoef(q_curves[i], q_curves[i + 1])[0, 1] for i in range(len(q_curves) - 1)])
     return cosines, correlations
