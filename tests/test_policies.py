@@ -35,6 +35,7 @@ def test_bin_centres_are_uniform():
         {"n_q_heads": 5},
         {"per_dim_heads": True},
         {"per_dim_heads": True, "bin_basis": None},
+        {"per_dim_heads": "residual"},
     ],
 )
 def test_incremental_argmax_equals_full_recompute(policy_kwargs):
@@ -92,7 +93,14 @@ def test_q_values_depend_only_on_previous_dims():
 
 @pytest.mark.parametrize(
     ("dueling", "advantage_scale", "per_dim_heads"),
-    [(False, 1.0, False), (True, 1.0, False), (True, 0.1, False), (False, 1.0, True), (True, 1.0, True)],
+    [
+        (False, 1.0, False),
+        (True, 1.0, False),
+        (True, 0.1, False),
+        (False, 1.0, True),
+        (True, 1.0, True),
+        (False, 1.0, "residual"),
+    ],
 )
 @pytest.mark.parametrize("bin_basis", [32, None])
 def test_training_q_values_equal_forward_with_same_gradients(bin_basis, dueling, advantage_scale, per_dim_heads):
@@ -144,8 +152,37 @@ def test_per_dim_heads_give_each_dimension_its_own_output_layer(bin_basis, tmp_p
     model.save(tmp_path / "m.zip")
     loaded = QTransformer.load(tmp_path / "m.zip").q_net
     assert loaded.per_dim_heads and th.equal(loaded.greedy_bins(obs), q_net.greedy_bins(obs))
-    with pytest.raises(ValueError, match=r"per_dim_heads must be True or False, got 'yes'"):
+    with pytest.raises(ValueError, match=r"per_dim_heads must be one of \(False, True, 'residual'\), got 'yes'"):
         QTransformer("MlpPolicy", Env(), policy_kwargs={"per_dim_heads": "yes"})
+
+
+@pytest.mark.parametrize("bin_basis", [32, None])
+def test_residual_heads_start_as_the_shared_head_and_correct_one_dimension(bin_basis, tmp_path):
+    space = gym.spaces.Box(-1, 1, (3,), np.float32)
+
+    class Env(gym.Env):
+        observation_space, action_space = gym.spaces.Box(-1, 1, (4,), np.float32), space
+
+    policy_kwargs = {"n_bins": 16, "bin_basis": bin_basis, "precision": "fp32"}
+    shared = QTransformer("MlpPolicy", Env(), policy_kwargs=policy_kwargs, seed=0).q_net
+    model = QTransformer("MlpPolicy", Env(), policy_kwargs={**policy_kwargs, "per_dim_heads": "residual"}, seed=0)
+    q_net = model.q_net
+    obs, bins = th.randn(8, 4), th.randint(0, 16, (8, 3))
+    with th.no_grad():
+        before = q_net(obs, bins)  # (B, N, H, K)
+        assert th.allclose(before, shared(obs, bins), atol=1e-6)  # the corrections start at zero
+        rows = q_net.head_correction.weight.shape[0] // 3
+        q_net.head_correction.weight[rows : 2 * rows] += 1.0  # the second dimension's correction only
+        after = q_net(obs, bins)
+    assert th.allclose(before[:, [0, 2]], after[:, [0, 2]]) and not th.allclose(before[:, 1], after[:, 1])
+    # the shared head gets every dimension's gradient, a correction only its own dimension's
+    q_net(obs, bins)[:, 0].sum().backward()
+    correction_grad = q_net.head_correction.weight.grad.unflatten(0, (3, -1))
+    assert correction_grad[0].abs().sum() > 0 and correction_grad[1:].abs().sum() == 0
+    assert th.allclose(q_net.advantage_head.weight.grad, correction_grad[0])
+    model.save(tmp_path / "m.zip")
+    loaded = QTransformer.load(tmp_path / "m.zip").q_net
+    assert loaded.per_dim_heads == "residual" and th.equal(loaded.greedy_bins(obs), q_net.greedy_bins(obs))
 
 
 class _SmallEnv(gym.Env):

@@ -21,6 +21,9 @@ from sb3_qtransformer.qtransformer.precision import BF16_MIN_DECODE_BATCH, autoc
 
 KVCache = list[tuple[th.Tensor, th.Tensor]]
 ACT_ON = ("min", "mean")  # how the greedy decode combines twin Q-heads
+# per_dim_heads: one Q-head shared by all positions, one per action dimension, or the shared one plus a
+# per-dimension correction that starts at zero
+PER_DIM_HEADS = (False, True, "residual")
 # compile_decode="auto": eager decodes of one batch size before it is compiled. On the 2-core CPU here the
 # compile takes 9 s (30 s with a cold inductor cache) and saves 0.5-0.7 ms per decode at batch 1, so it
 # pays back 15k-60k decodes later: runs of 20k steps or fewer never compile.
@@ -67,6 +70,15 @@ def check_compile_decode(compile_decode: bool | str) -> bool | str:
     if isinstance(compile_decode, (bool, np.bool_)):
         return bool(compile_decode)
     raise ValueError(f"compile_decode must be True, False or 'auto', got {compile_decode!r}")
+
+
+def check_per_dim_heads(per_dim_heads: bool | str) -> bool | str:
+    """``per_dim_heads`` validated: False, True or "residual"."""
+    if isinstance(per_dim_heads, str) and per_dim_heads == "residual":
+        return "residual"
+    if isinstance(per_dim_heads, (bool, np.bool_)):
+        return bool(per_dim_heads)
+    raise ValueError(f"per_dim_heads must be one of {PER_DIM_HEADS}, got {per_dim_heads!r}")
 
 
 def fused_if_supported(optimizer_class: type[th.optim.Optimizer], kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -185,7 +197,9 @@ class QTransformerNetwork(BasePolicy):
         or their "mean" (the seed code's: half the variance of one head's fitting error)
     :param per_dim_heads: one Q-head (output layer) per action dimension instead of one shared by all
         positions: the small default body's outputs at the N positions are nearly parallel (cosine 0.99
-        on trained door-unlock models), so a shared head gives every dimension almost the same Q-curve
+        on trained door-unlock models), so a shared head gives every dimension almost the same Q-curve.
+        ``"residual"``: the shared head plus a per-dimension correction ``W_i = W + dW_i``, ``dW_i = 0``
+        at the start, so that what all dimensions share is learnt once
     :param normalize_images: as in SB3
     """
 
@@ -211,7 +225,7 @@ class QTransformerNetwork(BasePolicy):
         precision: str = "auto",
         compile_decode: bool | str = "auto",
         act_on: str = "min",
-        per_dim_heads: bool = False,
+        per_dim_heads: bool | str = False,
         normalize_images: bool = True,
     ):
         super().__init__(
@@ -240,8 +254,14 @@ class QTransformerNetwork(BasePolicy):
         self.blocks = nn.ModuleList([TransformerBlock(d_model, n_heads, ff_mult, dropout) for _ in range(n_layers)])
         self.ln_final = nn.LayerNorm(d_model)
         n_outputs = n_bins if self.bin_basis is None else self.bin_basis
-        self.per_dim_heads = bool(per_dim_heads)
-        self.advantage_head = nn.Linear(d_model, (self.n_dims if self.per_dim_heads else 1) * n_q_heads * n_outputs)
+        self.per_dim_heads = check_per_dim_heads(per_dim_heads)
+        own_heads = self.per_dim_heads is True
+        self.advantage_head = nn.Linear(d_model, (self.n_dims if own_heads else 1) * n_q_heads * n_outputs)
+        self.head_correction = None  # "residual": dW_i, dimension i's correction to the shared head
+        if self.per_dim_heads == "residual":
+            self.head_correction = nn.Linear(d_model, self.n_dims * n_q_heads * n_outputs)
+            nn.init.zeros_(self.head_correction.weight)
+            nn.init.zeros_(self.head_correction.bias)
         self.value_head = nn.Linear(d_model, n_q_heads) if dueling else None
         if self.bin_basis is not None:
             self.register_buffer("basis", rbf_basis(n_bins, self.bin_basis).T.contiguous(), persistent=False)  # (M, K)
@@ -274,10 +294,16 @@ class QTransformerNetwork(BasePolicy):
         """The advantage head for positions ``first_dim..first_dim+T-1``: weight (O, D) and bias (O,) when
         shared, (T, O, D) and (T, O) with ``per_dim_heads``."""
         weight, bias = self.advantage_head.weight, self.advantage_head.bias
-        if not self.per_dim_heads:
+        if self.per_dim_heads is False:
             return weight, bias
         positions = slice(first_dim, first_dim + n_tokens)
-        return weight.unflatten(0, (self.n_dims, -1))[positions], bias.unflatten(0, (self.n_dims, -1))[positions]
+        if self.head_correction is None:
+            return weight.unflatten(0, (self.n_dims, -1))[positions], bias.unflatten(0, (self.n_dims, -1))[positions]
+        correction = self.head_correction  # "residual": W + dW_i, b + db_i
+        return (
+            weight + correction.weight.unflatten(0, (self.n_dims, -1))[positions],
+            bias + correction.bias.unflatten(0, (self.n_dims, -1))[positions],
+        )
 
     @staticmethod
     def apply_head(hidden: th.Tensor, weight: th.Tensor, bias: th.Tensor) -> th.Tensor:
@@ -465,6 +491,7 @@ class QTransformerPolicy(BasePolicy):
         ``True``: at once; ``False``: never
     :param act_on: "min" or "mean" of the twin Q-heads for the greedy argmax (targets always use the min)
     :param per_dim_heads: one output layer per action dimension instead of one shared by all positions
+        (``True``), or the shared one plus a per-dimension correction that starts at zero (``"residual"``)
     :param features_extractor_class: SB3 features extractor class
     :param features_extractor_kwargs: its keyword arguments
     :param normalize_images: as in SB3
@@ -495,7 +522,7 @@ class QTransformerPolicy(BasePolicy):
         precision: str = "auto",
         compile_decode: bool | str = "auto",
         act_on: str = "min",
-        per_dim_heads: bool = False,
+        per_dim_heads: bool | str = False,
         features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
         features_extractor_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
@@ -510,8 +537,7 @@ class QTransformerPolicy(BasePolicy):
             raise ValueError(f"advantage_scale must be > 0, got {advantage_scale!r}")
         if not isinstance(n_q_heads, (int, np.integer)) or n_q_heads < 1:
             raise ValueError(f"n_q_heads must be an integer >= 1 (2: twin Q-heads), got {n_q_heads!r}")
-        if not isinstance(per_dim_heads, (bool, np.bool_)):
-            raise ValueError(f"per_dim_heads must be True or False, got {per_dim_heads!r}")
+        per_dim_heads = check_per_dim_heads(per_dim_heads)
         super().__init__(
             observation_space,
             action_space,
@@ -540,7 +566,7 @@ class QTransformerPolicy(BasePolicy):
             "precision": check_precision(precision),
             "compile_decode": check_compile_decode(compile_decode),
             "act_on": act_on,
-            "per_dim_heads": bool(per_dim_heads),
+            "per_dim_heads": per_dim_heads,
             "normalize_images": normalize_images,
         }
         self._build(lr_schedule)
