@@ -138,7 +138,9 @@ class CausalSelfAttention(nn.Module):
             y = causal_attention(q, k, v, dropout_p=dropout)
         else:  # one token in training (nothing to mask), or a step over a cache
             y = F.scaled_dot_product_attention(q, k, v, dropout_p=dropout)
-        y = y.transpose(1, 2).reshape(batch, seq, d_model)  # (B, T, D)
+        # contiguous: the lone token's y is a strided view of qkv's output, for which linear falls back to a
+        # bmm against its weight expanded over the batch (B, D, D), 5% of an update on CPU
+        y = y.transpose(1, 2).contiguous().view(batch, seq, d_model)  # (B, T, D)
         return self.proj(y), (k, v)
 
 
