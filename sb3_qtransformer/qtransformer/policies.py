@@ -318,13 +318,10 @@ class QTransformerNetwork(BasePolicy):
         """(B, T, D) at the positions of dimensions ``first_dim..`` -> Q-values (B, T, H, K), in fp32."""
         hidden = self.ln_final(hidden.float())
         weight, bias = self.head_weights(first_dim, hidden.shape[1])
-        if self.bin_basis is not None and hidden.shape[:-1].numel() < self.n_bins:  # few tokens (acting)
+        if self.bin_basis is not None:  # M coefficients per head, then the basis: fewer FLOPs than a K-wide head
             coefficients = self.apply_head(hidden, weight, bias).unflatten(-1, (self.n_q_heads, -1))  # (B, T, H, M)
             advantages = coefficients @ self.basis  # (B, T, H, K)
         else:
-            if self.bin_basis is not None:  # many tokens (training): fold the basis into the head weights
-                weight = (self.basis.T @ weight.unflatten(-2, (self.n_q_heads, -1))).flatten(-3, -2)  # (K,M)@(.,H,M,D)
-                bias = (bias.unflatten(-1, (self.n_q_heads, -1)) @ self.basis).flatten(-2)  # (., H, M) @ (M, K)
             advantages = self.apply_head(hidden, weight, bias).unflatten(-1, (self.n_q_heads, self.n_bins))
         if self.value_head is None:
             return advantages
