@@ -65,8 +65,8 @@ def model(precision: str = "auto", bf16_weights: bool = False) -> QTransformer:
     return m
 
 
-def interleaved(arms: dict, batch: int, rounds: int = 10, block: int = 20) -> dict[str, float]:
-    """Median ms per update of each arm: (model, attention forward, q_head)."""
+def interleaved(arms: dict, batch: int, rounds: int = 16, block: int = 20) -> dict[str, list[float]]:
+    """ms per update of each arm, (model, attention forward, q_head), in each round."""
     times: dict[str, list[float]] = {name: [] for name in arms}
     for _ in range(rounds):
         for name, (m, attention, q_head) in arms.items():
@@ -75,18 +75,21 @@ def interleaved(arms: dict, batch: int, rounds: int = 10, block: int = 20) -> di
             m.train(block, batch)
             times[name].append((time.perf_counter() - start) / block * 1e3)
     policies.CausalSelfAttention.forward, policies.QTransformerNetwork.q_head = NEW_ATTENTION, NEW_Q_HEAD
-    return {name: statistics.median(t) for name, t in times.items()}
+    return times
 
 
-def report(title: str, medians: dict[str, float]) -> None:
-    first = next(iter(medians.values()))
-    print(title, "  ".join(f"{name} {ms:.2f} ms (x{first / ms:.3f})" for name, ms in medians.items()))
+def report(title: str, times: dict[str, list[float]]) -> None:
+    """Each arm's median ms and the median over rounds of its speed-up on the first arm (above 1: faster)."""
+    first = next(iter(times.values()))
+    speedups = {name: statistics.median(a / b for a, b in zip(first, t, strict=True)) for name, t in times.items()}
+    arms = (f"{name} {statistics.median(t):.2f} ms (x{speedups[name]:.3f})" for name, t in times.items())
+    print(title, "  ".join(arms))
 
 
 def main() -> None:
     th.set_num_threads(1)
     m = model()
-    for batch in (256, 512):
+    for batch in (256, 512):  # each arm's rounds alternate with the other's
         arms = {"old": (m, old_attention, NEW_Q_HEAD), "new": (m, NEW_ATTENTION, NEW_Q_HEAD)}
         report(f"lone_token, batch {batch}:", interleaved(arms, batch))
         arms = {"old": (m, NEW_ATTENTION, old_q_head), "new": (m, NEW_ATTENTION, NEW_Q_HEAD)}
