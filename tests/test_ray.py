@@ -155,7 +155,9 @@ def test_async_survives_a_killed_agent_and_counts_the_loss():
 
 
 def test_a_slow_agent_does_not_stall_the_async_learner():
-    env = RayVecEnv(constant_envs(2, delays=[0.05, 0.0]))  # agent 0: 1 s per episode
+    # agent 0 sleeps 4 s an episode: far slower than agent 1 even when the CPUs are crowded (at 1 s, 37 against
+    # 13 episodes with four processes on 2 cores)
+    env = RayVecEnv(constant_envs(2, delays=[0.2, 0.0]))
     env.seed(0)
     model = AsyncQTransformer("MlpPolicy", env, **TINY)
     model.learn(1000)
