@@ -152,7 +152,7 @@ def test_per_dim_heads_give_each_dimension_its_own_output_layer(bin_basis, tmp_p
     model.save(tmp_path / "m.zip")
     loaded = QTransformer.load(tmp_path / "m.zip").q_net
     assert loaded.per_dim_heads and th.equal(loaded.greedy_bins(obs), q_net.greedy_bins(obs))
-    with pytest.raises(ValueError, match=r"per_dim_heads must be one of \(False, True, 'residual'\), got 'yes'"):
+    with pytest.raises(ValueError, match=r"per_dim_heads must be True, False or 'residual', got 'yes'"):
         QTransformer("MlpPolicy", Env(), policy_kwargs={"per_dim_heads": "yes"})
 
 

@@ -21,9 +21,6 @@ from sb3_qtransformer.qtransformer.precision import BF16_MIN_DECODE_BATCH, autoc
 
 KVCache = list[tuple[th.Tensor, th.Tensor]]
 ACT_ON = ("min", "mean")  # how the greedy decode combines twin Q-heads
-# per_dim_heads: one Q-head shared by all positions, one per action dimension, or the shared one plus a
-# per-dimension correction that starts at zero
-PER_DIM_HEADS = (False, True, "residual")
 # compile_decode="auto": eager decodes of one batch size before it is compiled. On the 2-core CPU here the
 # compile takes 9 s (30 s with a cold inductor cache) and saves 0.5-0.7 ms per decode at batch 1, so it
 # pays back 15k-60k decodes later: runs of 20k steps or fewer never compile.
@@ -63,22 +60,13 @@ def batch_size(obs: PyTorchObs) -> int:
     return len(next(iter(obs.values()))) if isinstance(obs, dict) else len(obs)
 
 
-def check_compile_decode(compile_decode: bool | str) -> bool | str:
-    """``compile_decode`` validated: True, False or "auto"."""
-    if isinstance(compile_decode, str) and compile_decode == "auto":
-        return "auto"
-    if isinstance(compile_decode, (bool, np.bool_)):
-        return bool(compile_decode)
-    raise ValueError(f"compile_decode must be True, False or 'auto', got {compile_decode!r}")
-
-
-def check_per_dim_heads(per_dim_heads: bool | str) -> bool | str:
-    """``per_dim_heads`` validated: False, True or "residual"."""
-    if isinstance(per_dim_heads, str) and per_dim_heads == "residual":
-        return "residual"
-    if isinstance(per_dim_heads, (bool, np.bool_)):
-        return bool(per_dim_heads)
-    raise ValueError(f"per_dim_heads must be one of {PER_DIM_HEADS}, got {per_dim_heads!r}")
+def true_false_or(name: str, value: bool | str, word: str) -> bool | str:
+    """An option that is True, False or one ``word`` (``compile_decode="auto"``, ``per_dim_heads="residual"``)."""
+    if isinstance(value, str) and value == word:
+        return word
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise ValueError(f"{name} must be True, False or {word!r}, got {value!r}")
 
 
 def fused_if_supported(optimizer_class: type[th.optim.Optimizer], kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -237,7 +225,7 @@ class QTransformerNetwork(BasePolicy):
             raise ValueError(f"Unknown act_on {act_on!r}; choose one of {ACT_ON}")
         self.act_on = act_on
         self.precision = check_precision(precision)
-        self.compile_decode = check_compile_decode(compile_decode)
+        self.compile_decode = true_false_or("compile_decode", compile_decode, "auto")
         self._compiled_decode: Any = None
         self._eager_decodes: dict[int, int] = {}  # batch size -> eager greedy decodes so far ("auto")
         self.n_dims = int(np.prod(action_space.shape))
@@ -256,7 +244,7 @@ class QTransformerNetwork(BasePolicy):
         self.blocks = nn.ModuleList([TransformerBlock(d_model, n_heads, ff_mult, dropout) for _ in range(n_layers)])
         self.ln_final = nn.LayerNorm(d_model)
         n_outputs = n_bins if self.bin_basis is None else self.bin_basis
-        self.per_dim_heads = check_per_dim_heads(per_dim_heads)
+        self.per_dim_heads = true_false_or("per_dim_heads", per_dim_heads, "residual")
         own_heads = self.per_dim_heads is True
         self.advantage_head = nn.Linear(d_model, (self.n_dims if own_heads else 1) * n_q_heads * n_outputs)
         self.head_correction = None  # "residual": dW_i, dimension i's correction to the shared head
@@ -536,7 +524,7 @@ class QTransformerPolicy(BasePolicy):
             raise ValueError(f"advantage_scale must be > 0, got {advantage_scale!r}")
         if not isinstance(n_q_heads, (int, np.integer)) or n_q_heads < 1:
             raise ValueError(f"n_q_heads must be an integer >= 1 (2: twin Q-heads), got {n_q_heads!r}")
-        per_dim_heads = check_per_dim_heads(per_dim_heads)
+        per_dim_heads = true_false_or("per_dim_heads", per_dim_heads, "residual")
         super().__init__(
             observation_space,
             action_space,
@@ -563,7 +551,7 @@ class QTransformerPolicy(BasePolicy):
             "advantage_scale": advantage_scale,
             "bin_basis": bin_basis,
             "precision": check_precision(precision),
-            "compile_decode": check_compile_decode(compile_decode),
+            "compile_decode": true_false_or("compile_decode", compile_decode, "auto"),
             "act_on": act_on,
             "per_dim_heads": per_dim_heads,
             "normalize_images": normalize_images,
