@@ -127,7 +127,7 @@ class CausalSelfAttention(nn.Module):
         else:  # one token in training (nothing to mask), or a step over a cache
             y = F.scaled_dot_product_attention(q, k, v, dropout_p=dropout)
         # contiguous: the lone token's y is a strided view of qkv's output, for which linear falls back to a
-        # bmm against its weight expanded over the batch (B, D, D), 5% of an update on CPU
+        # bmm against its weight expanded over the batch (B, D, D): 1.1 ms of a 24 ms update in one CPU profile
         y = y.transpose(1, 2).contiguous().view(batch, seq, d_model)  # (B, T, D)
         return self.proj(y), (k, v)
 
