@@ -109,13 +109,18 @@ def update_table(batches: tuple[int, ...] = (256, 512, 2048)) -> None:
     env.close()
 
 
-def latency_ms(model, obs: np.ndarray, n: int = 300) -> float:
-    times = []
-    for _ in range(n):
-        start = time.perf_counter()
-        model.predict(obs, deterministic=True)
-        times.append(time.perf_counter() - start)
-    return statistics.median(times) * 1e3
+def latencies_ms(models: dict, obs: np.ndarray, rounds: int = 10, calls: int = 30) -> dict[str, float]:
+    """Median predict latency of each model, in rounds that alternate between them (host drift hits all alike)."""
+    medians: dict[str, list[float]] = {name: [] for name in models}
+    for _ in range(rounds):
+        for name, model in models.items():
+            times = []
+            for _ in range(calls):
+                start = time.perf_counter()
+                model.predict(obs, deterministic=True)
+                times.append(time.perf_counter() - start)
+            medians[name].append(statistics.median(times) * 1e3)
+    return {name: statistics.median(values) for name, values in medians.items()}
 
 
 def with_compile_decode(qt_kwargs: dict, compile_decode: bool) -> dict:
@@ -130,14 +135,18 @@ def predict_table(qt, sac, qt_kwargs: dict) -> None:
     )
     for model in (compiled, eager):
         model.policy.load_state_dict(qt.policy.state_dict())
-    print("\n## predict latency, deterministic (median ms); compiled = policy_kwargs compile_decode=True")
+    print(
+        "\n## predict latency, deterministic (median ms over 10 alternating rounds of 30 calls); "
+        "compiled = policy_kwargs compile_decode=True"
+    )
     obs_space = qt.observation_space
     for batch in (1, 4, 11):
         obs = np.stack([obs_space.sample() for _ in range(batch)]) if batch > 1 else obs_space.sample()
         start = time.perf_counter()
         compiled.predict(obs, deterministic=True)  # compiles for this batch size
         compile_s = time.perf_counter() - start
-        qt_ms, compiled_ms, sac_ms = latency_ms(eager, obs), latency_ms(compiled, obs), latency_ms(sac, obs)
+        times = latencies_ms({"eager": eager, "compiled": compiled, "sac": sac}, obs)
+        qt_ms, compiled_ms, sac_ms = times["eager"], times["compiled"], times["sac"]
         print(
             f"batch {batch:2d}: QT {qt_ms:.3f} ms ({qt_ms / sac_ms:.2f}x SAC), compiled {compiled_ms:.3f} ms "
             f"({compiled_ms / sac_ms:.2f}x SAC, compiled in {compile_s:.0f} s), SAC {sac_ms:.3f} ms"
