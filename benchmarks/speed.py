@@ -3,12 +3,14 @@
 - ``learn()`` env steps/s on door-unlock-v3, one process, same batch size (256), same update ratio
   (1 gradient step per env step) and same ``learning_starts``; median of ``--repeats`` alternating
   rounds, and the ratio QT / SAC, with the greedy decode eager (as in the first 20k steps) and
-  compiled (as `compile_decode="auto"` after them). ``--qt-kwargs`` changes QTransformer's side only
+  compiled (as `compile_decode="auto"` after them), and the fp32 body with the compiled decode (the default
+  before bf16 at width 64). ``--qt-kwargs`` changes QTransformer's side only
   (here and in the predict table), to measure a candidate default (e.g. ``'{"batch_size": 512}'``)
   against SAC at batch 256.
 - FLOPs of one QTransformer update (counted by ``torch.utils.flop_counter``), its achieved GFLOP/s,
   and this machine's fp32 matmul peak measured with the same number of threads.
-- ``predict`` latency (deterministic) at batch 1 and at a batch of n agents, median over calls.
+- ``predict`` latency (deterministic) at batch 1 and at a batch of n agents: medians over rounds that
+  alternate between the models.
 - Update time at batch 256 / 512 / 2048 for the default and the paper's network (``--protocol paper``
   kwargs), fp32 vs bf16 autocast, against the update as it was when issue 9 was filed (fp32, one
   output per bin, within-step maxima from a forward pass of the target network) and the old path
@@ -123,15 +125,16 @@ def latencies_ms(models: dict, obs: np.ndarray, rounds: int = 10, calls: int = 3
     return {name: statistics.median(values) for name, values in medians.items()}
 
 
-def with_compile_decode(qt_kwargs: dict, compile_decode: bool) -> dict:
-    """``qt_kwargs`` with ``policy_kwargs["compile_decode"]`` set, its other policy kwargs kept."""
-    return {**qt_kwargs, "policy_kwargs": {**qt_kwargs.get("policy_kwargs", {}), "compile_decode": compile_decode}}
+def with_policy_kwargs(qt_kwargs: dict, **policy_kwargs) -> dict:
+    """``qt_kwargs`` with these ``policy_kwargs`` set, its other policy kwargs kept."""
+    return {**qt_kwargs, "policy_kwargs": {**qt_kwargs.get("policy_kwargs", {}), **policy_kwargs}}
 
 
 def predict_table(qt, sac, qt_kwargs: dict) -> None:
     """Deterministic predict latency of QT (eager, and with ``compile_decode``) and SAC, same weights."""
     compiled, eager = (
-        QTransformer("MlpPolicy", qt.env, seed=0, **with_compile_decode(qt_kwargs, on)) for on in (True, False)
+        QTransformer("MlpPolicy", qt.env, seed=0, **with_policy_kwargs(qt_kwargs, compile_decode=on))
+        for on in (True, False)
     )
     for model in (compiled, eager):
         model.policy.load_state_dict(qt.policy.state_dict())
@@ -178,7 +181,9 @@ def main() -> None:
     qt_kwargs = {**COMMON, **args.qt_kwargs}
     models = {
         "qtransformer": make(QTransformer, **qt_kwargs),  # compile_decode="auto": eager for the first 20k decodes
-        "qt-compiled": make(QTransformer, **with_compile_decode(qt_kwargs, True)),  # as "auto" after them
+        "qt-compiled": make(QTransformer, **with_policy_kwargs(qt_kwargs, compile_decode=True)),  # "auto" after them
+        # the fp32 body (the default before bf16 at width 64), decode compiled: the baseline of the precision
+        "qt-fp32-comp": make(QTransformer, **with_policy_kwargs(qt_kwargs, compile_decode=True, precision="fp32")),
         "sac": make(SAC, **COMMON),
     }
     if args.predict_only:
@@ -197,6 +202,7 @@ def main() -> None:
         print(f"{name:13s} {median[name]:7.1f}   rounds: {', '.join(f'{v:.1f}' for v in values)}")
     print(f"ratio QT/SAC  {median['qtransformer'] / median['sac']:.2f} (decode eager, the first 20k steps)")
     print(f"ratio QT/SAC  {median['qt-compiled'] / median['sac']:.2f} (decode compiled: 'auto' after 20k)")
+    print(f"ratio QT/SAC  {median['qt-fp32-comp'] / median['sac']:.2f} (fp32 body, decode compiled)")
     if args.learn_only:
         return
 
