@@ -13,7 +13,7 @@ from sb3_qtransformer.qtransformer.buffers import (
     save_replay,
 )
 from sb3_qtransformer.qtransformer.policies import rbf_basis
-from sb3_qtransformer.qtransformer.precision import uses_bf16
+from sb3_qtransformer.qtransformer.precision import bf16_supported, uses_bf16
 from tests.conftest import SMALL, SMALL_POLICY, ContextualProduct
 
 
@@ -137,7 +137,8 @@ def test_replay_round_trip_cuts_the_ongoing_episode(tmp_path, mc_return_bound):
 
 def test_bf16_precision_trains_with_fp32_q_values():
     assert not uses_bf16("fp32", th.device("cpu"), 128) and uses_bf16("bf16", th.device("cpu"), 16)
-    assert not uses_bf16("auto", th.device("cpu"), 64)  # narrow networks: fp32 (faster here)
+    assert not uses_bf16("auto", th.device("cpu"), 32)  # narrow networks: fp32 (faster)
+    assert uses_bf16("auto", th.device("cpu"), 64) == bf16_supported("cpu")  # the default width: where it is fast
     model = QTransformer(
         "MlpPolicy", ContextualProduct(), seed=0, **{**SMALL, "policy_kwargs": {**SMALL_POLICY, "precision": "bf16"}}
     )

@@ -3,10 +3,11 @@
 Weights stay fp32 (the optimizer's master copy); the final LayerNorm, the Q-head, the targets, the
 losses and the argmax over bins run in fp32, so Q-values keep fp32 resolution.
 
-Measured on a 2-core AMX Xeon (``benchmarks/speed.py``): bf16 speeds up an update of the paper's
-network (width 128, 2 layers) by about 20%, but not a width-64 one, whose update is
-bound by small element-wise ops, and it slows the one-token greedy decode at small batches (casts
-dominate). So ``"auto"`` turns it on for widths >= ``BF16_MIN_WIDTH`` and decodes small batches in fp32.
+Measured on 2-core CPUs (``benchmarks/speed.py``, ``benchmarks/ab_update.py``): bf16 speeds up an update
+of the paper's network (width 128, 2 layers) by 20-60%, and of the default width-64 one by 8% at batch 256
+and 23% at 512 (AVX512-BF16 EPYC), with the same learning curves (docs/results.md); narrower networks are
+bound by small element-wise ops, and the one-token greedy decode at small batches is slowed by the casts.
+So ``"auto"`` turns it on for widths >= ``BF16_MIN_WIDTH`` and decodes small batches in fp32.
 """
 
 import contextlib
@@ -15,7 +16,7 @@ from pathlib import Path
 import torch as th
 
 PRECISIONS = ("auto", "bf16", "fp32")
-BF16_MIN_WIDTH = 128  # "auto": narrower networks gain nothing from bf16 here
+BF16_MIN_WIDTH = 64  # "auto": the default width and wider; narrower networks gain nothing from bf16
 BF16_MIN_DECODE_BATCH = 256  # greedy decoding of smaller batches runs in fp32
 
 
