@@ -15,7 +15,8 @@
   kwargs), fp32 vs bf16 autocast, against the update as it was when issue 9 was filed (fp32, one
   output per bin, within-step maxima from a forward pass of the target network) and the old path
   (the same with the smooth-bin basis), both with torch's per-tensor Adam loop (the current default is
-  the fused Adam step), with this machine's fp32 and bf16 matmul peaks.
+  the fused Adam step), with this machine's fp32 and bf16 matmul peaks; medians of rounds that alternate
+  between the paths.
 
     python benchmarks/speed.py --threads 1
 """
@@ -83,27 +84,34 @@ UPDATE_PATHS = {  # name: (QTransformer kwargs, policy kwargs); the first is the
 }
 
 
-def update_table(batches: tuple[int, ...] = (256, 512, 2048)) -> None:
-    """ms per update and its ratio to the first path (issue 9's baseline), for the default and the paper's network."""
+def update_table(batches: tuple[int, ...] = (256, 512, 2048), rounds_per_batch: int = 5) -> None:
+    """ms per update (median of alternating rounds) and its ratio to the first path (issue 9's baseline), for the
+    default and the paper's network."""
     env = make_agents("door-unlock-v3", 1, seed=0)
     for network, base in (("default", {}), ("paper", get_protocol("paper").algo_kwargs(1))):
         print(f"\n## update time, {network} network (ms per update; speed-up vs {next(iter(UPDATE_PATHS))})")
         print("batch  " + "  ".join(f"{name:>30s}" for name in UPDATE_PATHS))
-        times: dict[str, dict[int, float]] = {}
+        models = {}
         for name, (algo_kwargs, policy_kwargs) in UPDATE_PATHS.items():
             kwargs = {**base, **algo_kwargs, "learning_starts": 0}
             base_policy = base.get("policy_kwargs", {})
             optimizer_kwargs = {**base_policy.get("optimizer_kwargs", {}), **policy_kwargs.get("optimizer_kwargs", {})}
             kwargs["policy_kwargs"] = {**base_policy, **policy_kwargs, "optimizer_kwargs": optimizer_kwargs}
-            model = QTransformer("MlpPolicy", env, seed=0, **kwargs)
-            model.learn(300)
-            times[name] = {}
-            for batch in batches:
-                n = max(3, 5120 // batch)
+            models[name] = QTransformer("MlpPolicy", env, seed=0, **kwargs)
+            models[name].learn(300)
+        times: dict[str, dict[int, float]] = {name: {} for name in models}
+        for batch in batches:  # alternating rounds over the paths, so host drift hits them alike
+            n = max(3, 2048 // batch)
+            rounds: dict[str, list[float]] = {name: [] for name in models}
+            for model in models.values():
                 model.train(2, batch)
-                start = time.perf_counter()
-                model.train(n, batch)
-                times[name][batch] = (time.perf_counter() - start) / n * 1e3
+            for _ in range(rounds_per_batch):
+                for name, model in models.items():
+                    start = time.perf_counter()
+                    model.train(n, batch)
+                    rounds[name].append((time.perf_counter() - start) / n * 1e3)
+            for name in models:
+                times[name][batch] = statistics.median(rounds[name])
         old = next(iter(UPDATE_PATHS))
         for batch in batches:
             cells = [f"{times[name][batch]:8.1f} ms ({times[old][batch] / times[name][batch]:4.2f}x)" for name in times]
