@@ -187,6 +187,9 @@ def main() -> None:
         return
 
     qt_kwargs = {**COMMON, **args.qt_kwargs}
+    if args.predict_only:  # the two models it times (it builds its compiled and eager copies itself)
+        predict_table(make(QTransformer, **qt_kwargs), make(SAC, **COMMON), qt_kwargs)
+        return
     models = {
         "qtransformer": make(QTransformer, **qt_kwargs),  # compile_decode="auto": eager for the first 20k decodes
         "qt-compiled": make(QTransformer, **with_policy_kwargs(qt_kwargs, compile_decode=True)),  # "auto" after them
@@ -194,9 +197,6 @@ def main() -> None:
         "qt-fp32-comp": make(QTransformer, **with_policy_kwargs(qt_kwargs, compile_decode=True, precision="fp32")),
         "sac": make(SAC, **COMMON),
     }
-    if args.predict_only:
-        predict_table(models["qtransformer"], models["sac"], qt_kwargs)
-        return
     for model in models.values():
         model.learn(COMMON["learning_starts"] + 200)  # fill the buffer past learning_starts, warm up
     speeds: dict[str, list[float]] = {name: [] for name in models}
