@@ -19,6 +19,10 @@
   between the paths.
 
     python benchmarks/speed.py --threads 1
+    python benchmarks/speed.py --device cuda   # on a GPU machine: the same tables with absolute times
+
+With ``--device cuda`` the networks of both algorithms train and act on the GPU (the envs stay on the CPU), every
+timer waits for the GPU's queued work first, and the matmul peaks are measured on the GPU (at 8192^3).
 """
 
 import argparse
@@ -43,19 +47,29 @@ def make(algo, seed=0, **kwargs):
     return algo("MlpPolicy", make_agents("door-unlock-v3", 1, seed=seed), seed=seed, **kwargs)
 
 
+def clock() -> float:
+    """``time.perf_counter()`` once the GPU's queued work is done (CUDA runs asynchronously)."""
+    if th.cuda.is_initialized():
+        th.cuda.synchronize()
+    return time.perf_counter()
+
+
 def learn_speed(model, steps: int) -> float:
-    start = time.perf_counter()
+    start = clock()
     model.learn(steps, reset_num_timesteps=False)
-    return steps / (time.perf_counter() - start)
+    return steps / (clock() - start)
 
 
-def matmul_peak(size: int = 1024, repeats: int = 20, dtype: th.dtype = th.float32) -> float:
-    a, b = th.randn(size, size, dtype=dtype), th.randn(size, size, dtype=dtype)
-    a @ b
-    start = time.perf_counter()
+def matmul_peak(device: str = "cpu", repeats: int = 20, dtype: th.dtype = th.float32) -> float:
+    """GFLOP/s of a square matmul: 1024^3 on the CPU, 8192^3 on a GPU."""
+    size = 1024 if device == "cpu" else 8192
+    a, b = (th.randn(size, size, dtype=dtype, device=device) for _ in range(2))
+    for _ in range(3):
+        a @ b
+    start = clock()
     for _ in range(repeats):
         a @ b
-    return 2 * size**3 * repeats / (time.perf_counter() - start) / 1e9
+    return 2 * size**3 * repeats / (clock() - start) / 1e9
 
 
 def update_flops(model: QTransformer) -> float:
@@ -66,9 +80,9 @@ def update_flops(model: QTransformer) -> float:
 
 def time_train(model, n: int = 50) -> float:
     model.train(1, model.batch_size)
-    start = time.perf_counter()
+    start = clock()
     model.train(n, model.batch_size)
-    return (time.perf_counter() - start) / n
+    return (clock() - start) / n
 
 
 LOOP_ADAM = {"optimizer_kwargs": {"fused": False}}  # torch's per-tensor Adam, as when issue 9 was filed
@@ -84,7 +98,7 @@ UPDATE_PATHS = {  # name: (QTransformer kwargs, policy kwargs); the first is the
 }
 
 
-def update_table(batches: tuple[int, ...] = (256, 512, 2048), rounds_per_batch: int = 5) -> None:
+def update_table(device: str = "cpu", batches: tuple[int, ...] = (256, 512, 2048), rounds_per_batch: int = 5) -> None:
     """ms per update (median of alternating rounds) and its ratio to the first path (issue 9's baseline), for the
     default and the paper's network."""
     env = make_agents("door-unlock-v3", 1, seed=0)
@@ -97,7 +111,7 @@ def update_table(batches: tuple[int, ...] = (256, 512, 2048), rounds_per_batch: 
             base_policy = base.get("policy_kwargs", {})
             optimizer_kwargs = {**base_policy.get("optimizer_kwargs", {}), **policy_kwargs.get("optimizer_kwargs", {})}
             kwargs["policy_kwargs"] = {**base_policy, **policy_kwargs, "optimizer_kwargs": optimizer_kwargs}
-            models[name] = QTransformer("MlpPolicy", env, seed=0, **kwargs)
+            models[name] = QTransformer("MlpPolicy", env, seed=0, device=device, **kwargs)
             models[name].learn(300)
         times: dict[str, dict[int, float]] = {name: {} for name in models}
         for batch in batches:  # alternating rounds over the paths, so host drift hits them alike
@@ -107,9 +121,9 @@ def update_table(batches: tuple[int, ...] = (256, 512, 2048), rounds_per_batch: 
                 model.train(2, batch)
             for _ in range(rounds_per_batch):
                 for name, model in models.items():
-                    start = time.perf_counter()
+                    start = clock()
                     model.train(n, batch)
-                    rounds[name].append((time.perf_counter() - start) / n * 1e3)
+                    rounds[name].append((clock() - start) / n * 1e3)
             for name in models:
                 times[name][batch] = statistics.median(rounds[name])
         old = next(iter(UPDATE_PATHS))
@@ -126,9 +140,9 @@ def latencies_ms(models: dict, obs: np.ndarray, rounds: int = 10, calls: int = 3
         for name, model in models.items():
             times = []
             for _ in range(calls):
-                start = time.perf_counter()
+                start = clock()
                 model.predict(obs, deterministic=True)
-                times.append(time.perf_counter() - start)
+                times.append(clock() - start)
             medians[name].append(statistics.median(times) * 1e3)
     return {name: statistics.median(values) for name, values in medians.items()}
 
@@ -141,7 +155,7 @@ def with_policy_kwargs(qt_kwargs: dict, **policy_kwargs) -> dict:
 def predict_table(qt, sac, qt_kwargs: dict) -> None:
     """Deterministic predict latency of QT (eager, and with ``compile_decode``) and SAC, same weights."""
     compiled, eager = (
-        QTransformer("MlpPolicy", qt.env, seed=0, **with_policy_kwargs(qt_kwargs, compile_decode=on))
+        QTransformer("MlpPolicy", qt.env, seed=0, device=qt.device, **with_policy_kwargs(qt_kwargs, compile_decode=on))
         for on in (True, False)
     )
     for model in (compiled, eager):
@@ -153,9 +167,9 @@ def predict_table(qt, sac, qt_kwargs: dict) -> None:
     obs_space = qt.observation_space
     for batch in (1, 4, 11):
         obs = np.stack([obs_space.sample() for _ in range(batch)]) if batch > 1 else obs_space.sample()
-        start = time.perf_counter()
+        start = clock()
         compiled.predict(obs, deterministic=True)  # compiles for this batch size
-        compile_s = time.perf_counter() - start
+        compile_s = clock() - start
         times = latencies_ms({"eager": eager, "compiled": compiled, "sac": sac}, obs)
         qt_ms, compiled_ms, sac_ms = times["eager"], times["compiled"], times["sac"]
         print(
@@ -167,6 +181,7 @@ def predict_table(qt, sac, qt_kwargs: dict) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--device", default="cpu", help="torch device of both algorithms' networks, e.g. cuda")
     parser.add_argument("--steps", type=int, default=1500, help="timed env steps per round")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--updates-only", action="store_true", help="only the update-time tables")
@@ -179,23 +194,29 @@ def main() -> None:
         help="QTransformer kwargs on top of the common ones (learn() and predict tables), as JSON",
     )
     args = parser.parse_args()
+    device = th.device(args.device).type
+    if device == "cuda" and not th.cuda.is_available():
+        parser.error("--device cuda: torch sees no CUDA device here")
     th.set_num_threads(args.threads)
-    print(f"machine: {platform.processor() or platform.machine()}, torch {th.__version__}, threads {args.threads}")
+    gpu = f", {th.cuda.get_device_name()}" if device == "cuda" else ""
+    print(f"machine: {platform.processor() or platform.machine()}{gpu}, torch {th.__version__}, threads {args.threads}")
     if args.updates_only:
-        print(f"fp32 matmul peak {matmul_peak():.1f} GFLOP/s, bf16 {matmul_peak(dtype=th.bfloat16):.1f} GFLOP/s")
-        update_table()
+        fp32, bf16 = matmul_peak(device), matmul_peak(device, dtype=th.bfloat16)
+        print(f"fp32 matmul peak {fp32:.1f} GFLOP/s, bf16 {bf16:.1f} GFLOP/s ({device})")
+        update_table(device)
         return
 
-    qt_kwargs = {**COMMON, **args.qt_kwargs}
+    common = {**COMMON, "device": args.device}
+    qt_kwargs = {**common, **args.qt_kwargs}
     if args.predict_only:  # the two models it times (it builds its compiled and eager copies itself)
-        predict_table(make(QTransformer, **qt_kwargs), make(SAC, **COMMON), qt_kwargs)
+        predict_table(make(QTransformer, **qt_kwargs), make(SAC, **common), qt_kwargs)
         return
     models = {
         "qtransformer": make(QTransformer, **qt_kwargs),  # compile_decode="auto": eager for the first 20k decodes
         "qt-compiled": make(QTransformer, **with_policy_kwargs(qt_kwargs, compile_decode=True)),  # "auto" after them
         # the fp32 body (the default before bf16 at width 64), decode compiled: the baseline of the precision
         "qt-fp32-comp": make(QTransformer, **with_policy_kwargs(qt_kwargs, compile_decode=True, precision="fp32")),
-        "sac": make(SAC, **COMMON),
+        "sac": make(SAC, **common),
     }
     for model in models.values():
         model.learn(COMMON["learning_starts"] + 200)  # fill the buffer past learning_starts, warm up
@@ -217,18 +238,18 @@ def main() -> None:
     qt = models["qtransformer"]
     flops = update_flops(qt)
     seconds = {name: time_train(models[name]) for name in ("qtransformer", "sac")}
-    peak = matmul_peak()
+    peak = matmul_peak(device)
     print("\n## update step")
     print(f"QT FLOPs per update: {flops / 1e9:.3f} GFLOP; {seconds['qtransformer'] * 1e3:.1f} ms per update")
     print(f"SAC: {seconds['sac'] * 1e3:.1f} ms per update")
-    bf16_peak = matmul_peak(dtype=th.bfloat16)
+    bf16_peak = matmul_peak(device, dtype=th.bfloat16)
     achieved = flops / seconds["qtransformer"] / 1e9
     print(f"QT achieved {achieved:.1f} GFLOP/s; fp32 matmul peak {peak:.1f} GFLOP/s ({100 * achieved / peak:.0f}%)")
     print(f"bf16 matmul peak {bf16_peak:.1f} GFLOP/s")
 
     predict_table(qt, models["sac"], qt_kwargs)
 
-    update_table()
+    update_table(device)
 
 
 if __name__ == "__main__":
