@@ -28,6 +28,10 @@ from sb3_qtransformer import QTransformer
 from sb3_qtransformer.envs import make_metaworld_env
 
 HAND, OBJECT = slice(0, 3), slice(4, 7)  # MetaWorld v3 observations: hand, gripper (3), first object's position, ...
+REACHED = (
+    0.06  # m: the hand came this close to the object (MetaWorld's "near_object" is 0.05 from the gripper's centre)
+)
+EDGE_X = 0.45  # m: the hand's |x| past this is at the workspace's edge (MetaWorld's hand x limits are +-0.5)
 
 
 def load(run: Path, task: str) -> tuple[BaseAlgorithm, Callable[[np.ndarray], np.ndarray], str, int]:
@@ -57,7 +61,7 @@ def first_dim_q(model: BaseAlgorithm, obs: np.ndarray) -> np.ndarray | None:
 def episode(model: BaseAlgorithm, normalize: Callable[[np.ndarray], np.ndarray], env, reset_seed: int) -> dict:
     obs, _ = env.reset(seed=reset_seed)
     start = obs[OBJECT].copy()
-    hand_to_object, first_success, total, info, steps = [], None, 0.0, {}, 0
+    hand_to_object, hand_x, first_success, total, info, steps = [], [], None, 0.0, {}, 0
     alike, q_spreads, q_maxima = [], [], []  # per step: action dims within 0.1 of each other; first-dim Q
     for steps in range(1, 100_000):
         model_obs = normalize(obs)
@@ -69,6 +73,7 @@ def episode(model: BaseAlgorithm, normalize: Callable[[np.ndarray], np.ndarray],
         obs, reward, terminated, truncated, info = env.step(action)
         total += float(reward)
         hand_to_object.append(float(np.linalg.norm(obs[HAND] - obs[OBJECT])))
+        hand_x.append(abs(float(obs[HAND][0])))
         if info["success"] and first_success is None:
             first_success = steps
         if terminated or truncated:
@@ -81,6 +86,7 @@ def episode(model: BaseAlgorithm, normalize: Callable[[np.ndarray], np.ndarray],
         "success": first_success is not None,
         "first_success_step": first_success,
         "min_hand_to_object": round(min(hand_to_object), 4),
+        "max_abs_hand_x": round(max(hand_x), 4),
         "final_obj_to_target": round(float(info.get("obj_to_target", np.nan)), 4),
         "reward": round(total, 1),
         "steps": steps,
@@ -109,13 +115,22 @@ def by_object_x(rows: list[dict], bin_width: float) -> None:
     closest = np.array([row["min_hand_to_object"] for row in rows])
     extras = {key: column(rows, key) for key in ("action_dims_alike", "q_first_spread", "q_first_max")}
     print(f"success {success.mean():.2f} over {len(rows)} episodes")
+    failed = ~success
+    if failed.any():
+        edge = column(rows, "max_abs_hand_x")[failed]  # NaN in files written before the field existed
+        at_edge = f"; hand at the workspace's x edge (|x| > {EDGE_X}): {np.mean(edge > EDGE_X):.2f}"
+        never = np.mean(closest[failed] >= REACHED)
+        print(f"failures: {failed.sum()}; never within {REACHED} m of the object: {never:.2f}", end="")
+        print(at_edge if not np.isnan(edge).any() else "")
     for low in np.arange(np.floor(x.min() / bin_width) * bin_width, x.max(), bin_width):
         inside = (x >= low) & (x < low + bin_width)
         if inside.any():
-            hit, miss = (mean_or_nan(closest[inside & success]), mean_or_nan(closest[inside & ~success]))
+            hit, miss = (mean_or_nan(closest[inside & success]), mean_or_nan(closest[inside & failed]))
+            never = (closest[inside & failed] >= REACHED).sum()
             print(
                 f"object x in [{low:+.2f}, {low + bin_width:+.2f}): success {success[inside].mean():.2f} "
-                f"({inside.sum()} episodes); closest hand-to-object: successes {hit:.3f} m, failures {miss:.3f} m"
+                f"({inside.sum()} episodes); closest hand-to-object: successes {hit:.3f} m, failures {miss:.3f} m; "
+                f"failures never within {REACHED} m: {never} of {(inside & failed).sum()}"
             )
             for key, values in extras.items():
                 if not np.isnan(values[inside]).all():
