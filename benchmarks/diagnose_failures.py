@@ -31,6 +31,7 @@ HAND, OBJECT = slice(0, 3), slice(4, 7)  # MetaWorld v3 observations: hand, grip
 REACHED = (
     0.06  # m: the hand came this close to the object (MetaWorld's "near_object" is 0.05 from the gripper's centre)
 )
+TRACE_EVERY = 20  # steps between the lines of a --trace
 EDGE_X = 0.45  # m: the hand's |x| past this is at the workspace's edge (MetaWorld's hand x limits are +-0.5)
 
 
@@ -63,13 +64,18 @@ def episode(model: BaseAlgorithm, normalize: Callable[[np.ndarray], np.ndarray],
     start = obs[OBJECT].copy()
     hand_to_object, hand_x, first_success, total, info, steps = [], [], None, 0.0, {}, 0
     alike, q_spreads, q_maxima = [], [], []  # per step: action dims within 0.1 of each other; first-dim Q
+    trace = []  # every TRACE_EVERY steps: hand, action, first-dim Q maximum and its bin (printed by --trace)
     for steps in range(1, 100_000):
         model_obs = normalize(obs)
         action, _ = model.predict(model_obs, deterministic=True)
         alike.append(float(np.ptp(action) < 0.1))
-        if (q_first := first_dim_q(model, model_obs)) is not None:
+        q_first = first_dim_q(model, model_obs)
+        if q_first is not None:
             q_spreads.append(float(np.ptp(q_first)))
             q_maxima.append(float(q_first.max()))
+        if steps % TRACE_EVERY == 1:
+            q_text = "" if q_first is None else f"  first-dim Q max {q_first.max():6.1f} at bin {q_first.argmax():3d}"
+            trace.append(f"  step {steps:3d}  hand {np.round(obs[HAND], 3)}  action {np.round(action, 2)}{q_text}")
         obs, reward, terminated, truncated, info = env.step(action)
         total += float(reward)
         hand_to_object.append(float(np.linalg.norm(obs[HAND] - obs[OBJECT])))
@@ -93,6 +99,7 @@ def episode(model: BaseAlgorithm, normalize: Callable[[np.ndarray], np.ndarray],
         "action_dims_alike": round(float(np.mean(alike)), 3),
         **({"q_first_spread": round(float(np.mean(q_spreads)), 4)} if q_spreads else {}),
         **({"q_first_max": round(float(np.mean(q_maxima)), 3)} if q_maxima else {}),
+        "_trace": trace,  # not written to the JSON lines
     }
 
 
@@ -146,6 +153,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None, help="JSON lines (default: print only)")
     parser.add_argument("--bin-width", type=float, default=0.05, help="width of the object-x bins of the summary")
     parser.add_argument("--task-seed", type=int, default=None, help="seed of the task set (default: the run's)")
+    parser.add_argument("--trace", type=int, default=0, help="print the first N failures that never reach the object")
     parser.add_argument("--pool", type=Path, nargs="+", default=None, help="summarize these JSON-lines files together")
     args = parser.parse_args()
     if args.pool is not None:
@@ -160,6 +168,11 @@ def main() -> None:
     env = make_metaworld_env(task, seed=seed if args.task_seed is None else args.task_seed)
     rows = [episode(model, normalize, env, 1000 + i) for i in range(args.episodes)]
     env.close()
+    traces = {row["reset_seed"]: row.pop("_trace") for row in rows}
+    unreached = [row for row in rows if not row["success"] and row["min_hand_to_object"] >= REACHED]
+    for row in unreached[: args.trace]:
+        start = (row["object_x"], row["object_y"], row["object_z"])
+        print(f"failure, reset seed {row['reset_seed']}, object at {start}:", *traces[row["reset_seed"]], sep="\n")
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text("".join(json.dumps(row) + "\n" for row in rows))
