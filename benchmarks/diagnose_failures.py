@@ -28,9 +28,7 @@ from sb3_qtransformer import QTransformer
 from sb3_qtransformer.envs import make_metaworld_env
 
 HAND, OBJECT = slice(0, 3), slice(4, 7)  # MetaWorld v3 observations: hand, gripper (3), first object's position, ...
-REACHED = (
-    0.06  # m: the hand came this close to the object (MetaWorld's "near_object" is 0.05 from the gripper's centre)
-)
+REACHED = 0.06  # m: the hand came this close to the object (a proxy: one success's closest was 0.069)
 TRACE_EVERY = 20  # steps between the lines of a --trace
 EDGE_X = 0.45  # m: the hand's |x| past this is at the workspace's edge (MetaWorld's hand x limits are +-0.5)
 
