@@ -155,7 +155,7 @@ def with_policy_kwargs(qt_kwargs: dict, **policy_kwargs) -> dict:
 def predict_table(qt, sac, qt_kwargs: dict) -> None:
     """Deterministic predict latency of QT (eager, and with ``compile_decode``) and SAC, same weights."""
     compiled, eager = (
-        QTransformer("MlpPolicy", qt.env, seed=0, device=qt.device, **with_policy_kwargs(qt_kwargs, compile_decode=on))
+        QTransformer("MlpPolicy", qt.env, seed=0, **with_policy_kwargs(qt_kwargs, compile_decode=on))  # its device too
         for on in (True, False)
     )
     for model in (compiled, eager):
