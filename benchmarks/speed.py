@@ -15,8 +15,8 @@
   kwargs), fp32 vs bf16 autocast, against the update as it was when issue 9 was filed (fp32, one
   output per bin, within-step maxima from a forward pass of the target network) and the old path
   (the same with the smooth-bin basis), both with torch's per-tensor Adam loop (the current default is
-  the fused Adam step), with this machine's fp32 and bf16 matmul peaks; medians of rounds that alternate
-  between the paths.
+  the fused Adam step; the baseline also with the MLP's dropout on ``F.dropout``, as then), with this machine's
+  fp32 and bf16 matmul peaks; medians of rounds that alternate between the paths.
 
     python benchmarks/speed.py --threads 1
     python benchmarks/speed.py --device cuda   # on a GPU machine: the same tables with absolute times
@@ -26,19 +26,23 @@ timer waits for the GPU's queued work first, and the matmul peaks are measured o
 """
 
 import argparse
+import contextlib
 import json
 import platform
 import statistics
 import time
+from unittest import mock
 
 import numpy as np
 import torch as th
+import torch.nn.functional as F
 from stable_baselines3 import SAC
 from torch.utils.flop_counter import FlopCounterMode
 
 from sb3_qtransformer import QTransformer
 from sb3_qtransformer.envs import make_agents
 from sb3_qtransformer.protocols import get_protocol
+from sb3_qtransformer.qtransformer import policies
 
 COMMON = {"batch_size": 256, "train_freq": 1, "gradient_steps": 1, "learning_starts": 1000}
 
@@ -114,6 +118,7 @@ def update_table(device: str = "cpu", batches: tuple[int, ...] = (256, 512, 2048
             models[name] = QTransformer("MlpPolicy", env, seed=0, device=device, **kwargs)
             models[name].learn(300)
         times: dict[str, dict[int, float]] = {name: {} for name in models}
+        old = next(iter(UPDATE_PATHS))
         for batch in batches:  # alternating rounds over the paths, so host drift hits them alike
             n = max(3, 2048 // batch)
             rounds: dict[str, list[float]] = {name: [] for name in models}
@@ -121,12 +126,14 @@ def update_table(device: str = "cpu", batches: tuple[int, ...] = (256, 512, 2048
                 model.train(2, batch)
             for _ in range(rounds_per_batch):
                 for name, model in models.items():
-                    start = clock()
-                    model.train(n, batch)
-                    rounds[name].append((clock() - start) / n * 1e3)
+                    # the baseline's MLP dropout on F.dropout (a bernoulli_ draw per element), as when issue 9 was filed
+                    filed = mock.patch.object(policies, "mask_dropout", F.dropout) if name == old else None
+                    with filed or contextlib.nullcontext():
+                        start = clock()
+                        model.train(n, batch)
+                        rounds[name].append((clock() - start) / n * 1e3)
             for name in models:
                 times[name][batch] = statistics.median(rounds[name])
-        old = next(iter(UPDATE_PATHS))
         for batch in batches:
             cells = [f"{times[name][batch]:8.1f} ms ({times[old][batch] / times[name][batch]:4.2f}x)" for name in times]
             print(f"{batch:5d}  " + "  ".join(f"{cell:>30s}" for cell in cells))

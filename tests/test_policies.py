@@ -6,7 +6,7 @@ import pytest
 import torch as th
 
 from sb3_qtransformer import QTransformer
-from sb3_qtransformer.qtransformer import attention
+from sb3_qtransformer.qtransformer import attention, dropout
 from sb3_qtransformer.qtransformer.policies import actions_to_bins, bins_to_actions
 from sb3_qtransformer.qtransformer.precision import BF16_MIN_DECODE_BATCH
 
@@ -244,6 +244,34 @@ def test_the_lone_state_token_gives_the_first_dimension_of_the_full_sequence():
         th.testing.assert_close(q_net.first_dim_q_values(obs), all_bins[:, 0])
 
 
+@pytest.mark.parametrize("p", [0.1, 0.5])
+def test_keep_mask_drops_p_in_every_lane_of_a_random_word(p):
+    th.manual_seed(0)
+    keep, scale = dropout.keep_mask((1000, 400), p)
+    assert keep.dtype == th.bool and scale == pytest.approx(1 / (1 - p), rel=1e-4)
+    dropped = (~keep).view(-1, 4).double()  # column j: lane j of each int64 word
+    assert dropped.mean(0).sub(p).abs().max() < 0.005  # 100k draws a lane: 0.005 is over 3 standard errors
+    lanes = th.corrcoef(dropped.T)
+    assert (lanes - th.eye(4, dtype=th.float64)).abs().max() < 0.02  # the lanes are independent
+    assert (keep * scale).double().mean().item() == pytest.approx(1.0, abs=0.01)  # unbiased
+    th.manual_seed(0)
+    assert th.equal(dropout.keep_mask((1000, 400), p)[0], keep)  # follows torch's seed
+
+
+def test_mask_dropout_keeps_dtype_and_gradient_and_is_off_outside_training():
+    x = th.randn(64, 32, dtype=th.bfloat16, requires_grad=True)
+    th.manual_seed(1)
+    y = dropout.mask_dropout(x, 0.2)
+    th.manual_seed(1)
+    keep, scale = dropout.keep_mask((64, 32), 0.2)
+    assert y.dtype == th.bfloat16
+    th.testing.assert_close(y, (x.float() * keep * scale).bfloat16())
+    y.float().sum().backward()
+    th.testing.assert_close(x.grad, (keep * scale).bfloat16())
+    assert dropout.mask_dropout(x, 0.2, training=False) is x
+    assert not dropout.mask_dropout(x, 1.0).any()  # p = 1: F.dropout's zeros
+
+
 def _qkv(dtype=th.float32, seed=0):
     generator = th.Generator().manual_seed(seed)
     return [th.randn(3, 2, 4, 8, generator=generator).to(dtype).requires_grad_() for _ in range(3)]  # (B, heads, T, d)
@@ -259,7 +287,8 @@ def test_written_out_attention_equals_sdpa_in_value_and_gradient():
     (expected * weights).sum().backward()
     for mine, theirs in zip(written, reference, strict=True):
         th.testing.assert_close(mine.grad, theirs.grad)
-    dropped = attention.written_out_attention(*_qkv(), dropout_p=0.5)
+    keep, scale = dropout.keep_mask((3, 2, 4, 4), 0.5)
+    dropped = attention.written_out_attention(*_qkv(), keep, scale)
     assert not th.allclose(dropped, out)
 
 
@@ -276,9 +305,9 @@ def test_bf16_attention_on_cpu_is_the_compiled_product_and_matches_fp32():
 def test_bf16_training_runs_its_attention_through_the_compiled_product(monkeypatch):
     shapes = []
 
-    def recording(q, k, v, dropout_p=0.0):  # stands in for the compiled product: runs eagerly, records the call
-        shapes.append((tuple(q.shape), q.dtype, dropout_p))
-        return attention.written_out_attention(q, k, v, dropout_p)
+    def recording(q, k, v, keep=None, scale=1.0):  # stands in for the compiled product: runs eagerly, records the call
+        shapes.append((tuple(q.shape), q.dtype, None if keep is None else (tuple(keep.shape), round(1 - 1 / scale, 4))))
+        return attention.written_out_attention(q, k, v, keep, scale)
 
     monkeypatch.setattr(attention, "_compiled_attention", recording)
     kwargs = {"n_bins": 32, "d_model": 64, "precision": "bf16", "dropout": 0.1}
@@ -286,10 +315,11 @@ def test_bf16_training_runs_its_attention_through_the_compiled_product(monkeypat
     q_net.set_training_mode(True)
     q_taken, _ = q_net.taken_and_all_q_values(th.randn(8, 7), th.randint(0, 32, (8, 3)))
     q_taken.sum().backward()
-    assert shapes == [((8, 2, 3, 32), th.bfloat16, 0.1)]  # (batch, heads, state + 2 action tokens, 64 / 2)
+    # (batch, heads, state + 2 action tokens, 64 / 2), and a dropout mask on the (3, 3) weights with p = 0.1
+    assert shapes == [((8, 2, 3, 32), th.bfloat16, ((8, 2, 3, 3), 0.1))]
     q_net.set_training_mode(False)
     q_net.taken_and_all_q_values(th.randn(8, 7), th.randint(0, 32, (8, 3)))
-    assert shapes[1:] == [((8, 2, 3, 32), th.bfloat16, 0.0)]  # no dropout outside training
+    assert shapes[1:] == [((8, 2, 3, 32), th.bfloat16, None)]  # no dropout outside training
 
 
 def test_attention_compile_failure_falls_back_to_sdpa(monkeypatch):

@@ -4,7 +4,8 @@ PyTorch's CPU kernel for ``scaled_dot_product_attention`` is built for long sequ
 its forward and backward take several times longer than the product written out and compiled into one
 loop (the paper's network, 8 heads of 16 at batch 512: 23 ms against 7 ms; docs/benchmarks.md). So
 bf16 attention on CPU runs that compiled product (in fp32 inside); everything else, and everything after a
-failed compile (or with ``use_compiled = False``), runs SDPA.
+failed compile (or with ``use_compiled = False``), runs SDPA. Its dropout mask is drawn outside the
+compiled graph (:mod:`.dropout`): inductor's in-graph RNG more than doubled the product's time.
 """
 
 import warnings
@@ -12,16 +13,23 @@ import warnings
 import torch as th
 import torch.nn.functional as F
 
+from sb3_qtransformer.qtransformer.dropout import keep_mask
 
-def written_out_attention(q: th.Tensor, k: th.Tensor, v: th.Tensor, dropout_p: float = 0.0) -> th.Tensor:
-    """``softmax(q k^T / sqrt(d) + causal mask) v`` for (B, heads, T, d) inputs, computed in fp32."""
+
+def written_out_attention(
+    q: th.Tensor, k: th.Tensor, v: th.Tensor, keep: th.Tensor | None = None, scale: float = 1.0
+) -> th.Tensor:
+    """``softmax(q k^T / sqrt(d) + causal mask) v`` for (B, heads, T, d) inputs, computed in fp32.
+
+    ``keep`` (B, heads, T, T) and ``scale``: a dropout mask on the weights (:func:`.dropout.keep_mask`).
+    """
     seq, dtype = q.shape[-2], q.dtype
     q, k, v = q.float(), k.float(), v.float()
     scores = (q.unsqueeze(-2) * k.unsqueeze(-3)).sum(-1) * q.shape[-1] ** -0.5  # (B, heads, T, T)
     future = th.ones(seq, seq, dtype=th.bool, device=q.device).triu(1)
     weights = scores.masked_fill(future, float("-inf")).softmax(dim=-1)
-    if dropout_p > 0:
-        weights = F.dropout(weights, dropout_p)
+    if keep is not None:
+        weights = weights * keep * scale
     return (weights.unsqueeze(-1) * v.unsqueeze(-3)).sum(-2).to(dtype)  # (B, heads, T, d)
 
 
@@ -35,7 +43,9 @@ def causal_attention(q: th.Tensor, k: th.Tensor, v: th.Tensor, dropout_p: float 
     global use_compiled
     if use_compiled and q.dtype == th.bfloat16 and q.device.type == "cpu":
         try:
-            return _compiled_attention(q, k, v, dropout_p)
+            if dropout_p > 0:
+                return _compiled_attention(q, k, v, *keep_mask((*q.shape[:-1], q.shape[-2]), dropout_p, q.device))
+            return _compiled_attention(q, k, v)
         except Exception as error:  # no C++ toolchain, an unsupported op, ...: SDPA from now on
             warnings.warn(
                 f"causal_attention: torch.compile failed ({type(error).__name__}: {error}); using SDPA",

@@ -17,6 +17,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
 from sb3_qtransformer.qtransformer.attention import causal_attention
+from sb3_qtransformer.qtransformer.dropout import mask_dropout
 from sb3_qtransformer.qtransformer.precision import BF16_MIN_DECODE_BATCH, autocast, check_precision, uses_bf16
 
 KVCache = list[tuple[th.Tensor, th.Tensor]]
@@ -151,7 +152,7 @@ class TransformerBlock(nn.Module):
         x = x + attn_out
         mlp_out = self.mlp_out(F.relu(self.mlp_in(self.ln_mlp(x))))  # ReLU: GELU costs 5-40x more on CPU here
         if self.dropout > 0:
-            mlp_out = F.dropout(mlp_out, self.dropout, self.training)
+            mlp_out = mask_dropout(mlp_out, self.dropout, self.training)
         return x + mlp_out, new_cache
 
 
