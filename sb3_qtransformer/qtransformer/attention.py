@@ -5,7 +5,7 @@ its forward and backward take several times longer than the product written out 
 loop (the paper's network, 8 heads of 16 at batch 512: 23 ms against 7 ms; docs/benchmarks.md). So
 bf16 attention on CPU runs that compiled product (in fp32 inside); everything else, and everything after a
 failed compile (or with ``use_compiled = False``), runs SDPA. Its dropout mask is drawn outside the
-compiled graph (:mod:`.dropout`): inductor's in-graph RNG more than doubled the product's time.
+compiled graph (:mod:`.dropout`): inductor's in-graph RNG added 78% to its time at batch 512.
 """
 
 import warnings

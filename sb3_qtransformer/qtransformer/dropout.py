@@ -1,9 +1,9 @@
 """Dropout with a cheap mask on CPU.
 
 ``F.dropout`` on CPU draws one ``bernoulli_`` sample per element (9% of the paper network's update at batch
-512 in one profile), and inductor's in-graph RNG more than doubled the compiled attention's time (7.8 against
-3.5 ms at batch 512, docs/benchmarks.md). Here one int64 random word gives four 15-bit uniform lanes, so a
-mask costs a quarter of the draws and a compare. The drop probability is ``p`` rounded to a multiple of
+512 in one profile), and inductor's in-graph RNG took the compiled attention from 2.8 to 4.9 ms at batch 512
+(3.3 ms with this mask; docs/benchmarks.md). Here one int64 random word gives four 15-bit uniform lanes, so
+a mask costs a quarter of the draws and a compare. The drop probability is ``p`` rounded to a multiple of
 2^-15, and kept elements are scaled by ``1 / (1 - that)``, so the expectation is exact. Other devices use
 ``F.dropout``.
 """
