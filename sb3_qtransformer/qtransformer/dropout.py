@@ -8,6 +8,8 @@ a mask costs a quarter of the draws and a compare. The drop probability is ``p``
 ``F.dropout``.
 """
 
+import math
+
 import torch as th
 import torch.nn.functional as F
 
@@ -17,9 +19,7 @@ LANE_VALUES = 1 << LANE_BITS
 
 def keep_mask(shape: tuple[int, ...], p: float, device: th.device | str = "cpu") -> tuple[th.Tensor, float]:
     """Boolean mask of ``shape``, False with probability ~``p``, and the scale ``1 / (1 - p)`` for what it keeps."""
-    numel = 1
-    for size in shape:
-        numel *= size
+    numel = math.prod(shape)
     threshold = round(p * LANE_VALUES)
     words = th.empty((numel + 3) // 4, dtype=th.int64, device=device).random_()  # 63 uniform bits each
     lanes = words.view(th.int16)[:numel].view(shape) & (LANE_VALUES - 1)  # uniform on [0, 2^15)

@@ -9,18 +9,9 @@ import statistics
 import time
 
 import torch as th
+from ab_dropout import old_compiled  # the attention as before the lane mask: F.dropout inside the graph
 
 from sb3_qtransformer.qtransformer import attention, dropout
-
-
-def in_graph(q, k, v, dropout_p):
-    """The attention as before the lane mask: F.dropout on the weights inside the graph."""
-    seq, dtype = q.shape[-2], q.dtype
-    q, k, v = q.float(), k.float(), v.float()
-    scores = (q.unsqueeze(-2) * k.unsqueeze(-3)).sum(-1) * q.shape[-1] ** -0.5
-    future = th.ones(seq, seq, dtype=th.bool).triu(1)
-    weights = th.nn.functional.dropout(scores.masked_fill(future, float("-inf")).softmax(dim=-1), dropout_p)
-    return (weights.unsqueeze(-1) * v.unsqueeze(-3)).sum(-2).to(dtype)
 
 
 def medians(functions: dict, rounds: int = 15, calls: int = 5) -> dict[str, float]:
@@ -49,9 +40,8 @@ def main() -> None:
             }
         ),
     )
-    compiled_in_graph = th.compile(in_graph, dynamic=False)
     for batch in (512, 2048):
-        print(f"compiled attention, batch {batch}, forward + backward:", attention_times(compiled_in_graph, batch))
+        print(f"compiled attention, batch {batch}, forward + backward:", attention_times(old_compiled, batch))
 
 
 def attention_times(compiled_in_graph, batch: int) -> dict[str, float]:
