@@ -98,23 +98,27 @@ def main() -> None:
         fig, ax = plt.subplots(figsize=(6.4, 3.8))
         label = f"seed code ({args.experiment})"
         ax.plot(seed_code["env_step_per_agent"], seed_code["success"], color="k", label=label)
-        for color, (group_label, (paths, runs)) in zip(("C0", "C1"), groups.items(), strict=False):
-            for index, (path, frame) in enumerate(zip(paths, runs, strict=True)):
-                label = group_label if index == 0 else None
-                ax.plot(frame["step"], frame["success"], color=color, alpha=0.7, label=label)
-                name = path.name if path.is_dir() else path.stem
-                ax.annotate(name, (frame["step"].iloc[-1], frame["success"].iloc[-1]), fontsize=7, color=color)
-        save_success_figure(fig, ax, f"door-unlock-v3, {args.agents} agent(s)", args.figure)
+        for color, (group_label, (_, runs)) in zip(("C0", "C1"), groups.items(), strict=False):
+            for frame in runs:  # each seed thin, then the mean and s.d. over the steps every seed reached
+                ax.plot(frame["step"], frame["success"], color=color, alpha=0.25, linewidth=0.8)
+            success = pd.concat([frame.set_index("step")["success"] for frame in runs], axis=1, join="inner")
+            mean, sd = success.mean(axis=1), success.std(axis=1, ddof=0)
+            ax.plot(mean.index, mean, color=color, linewidth=2, label=f"{group_label}, mean +- s.d.")
+            ax.fill_between(mean.index, mean - sd, mean + sd, color=color, alpha=0.15, linewidth=0)
+        title = f"door-unlock-v3, {args.agents} agent(s)"
+        save_success_figure(fig, ax, title, args.figure, legend_size=8, legend_loc="lower right")
 
 
-def save_success_figure(fig, ax, title: str, path: Path, legend_size: float | None = None) -> None:
+def save_success_figure(
+    fig, ax, title: str, path: Path, legend_size: float | None = None, legend_loc: str = "best"
+) -> None:
     """Label a success-vs-env-steps plot the protocol's way and save it to ``path``."""
     ax.set_xlabel("env steps of one agent")
     ax.set_ylabel("eval success (last step)")
     ax.set_ylim(-0.03, 1.03)
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=legend_size)
+    ax.legend(fontsize=legend_size, loc=legend_loc)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
