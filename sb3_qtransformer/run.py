@@ -129,15 +129,23 @@ class SaveLatest(BaseCallback):
 
 
 def save_checkpoint(model: QTransformer, path: Path) -> None:
-    """The model to ``path`` and its replay buffer's filled rows to ``replay.npz`` beside it."""
+    """The model to ``path`` and its replay buffer's filled rows to ``replay.npz`` beside it.
+
+    Each file is written beside its target and then renamed over it, so a run killed mid-write keeps
+    its previous checkpoint whole (``load_replay`` then finds the buffer's step mismatched, at worst).
+    """
     if model.replay_buffer is not None:
         save_replay(model.replay_buffer, path.with_name(REPLAY_FILE), model.num_timesteps)
-    model.save(path)
+    partial = path.with_name(path.stem + ".partial.zip")
+    model.save(partial)
+    partial.replace(path)
 
 
 def save_centering(env, path: Path) -> None:
-    """Write each agent's ``CenteredReward`` state (running mean, count) to ``path``."""
-    path.write_text(json.dumps(env.env_method("state_dict")))
+    """Write each agent's ``CenteredReward`` state (running mean, count) to ``path``, atomically."""
+    partial = path.with_name(path.name + ".partial")
+    partial.write_text(json.dumps(env.env_method("state_dict")))
+    partial.replace(path)
 
 
 class EvalProgressBar(ProgressBarCallback):

@@ -10,6 +10,8 @@ from sb3_qtransformer import QTransformer
 from sb3_qtransformer.cli import main
 from sb3_qtransformer.envs import make_agents
 from sb3_qtransformer.protocols import get_protocol
+from sb3_qtransformer.run import save_checkpoint
+from tests.conftest import SMALL_POLICY
 
 TINY = [
     "--eval-episodes",
@@ -119,3 +121,23 @@ def test_train_bad_arguments(args, message, capsys):
 def test_console_script_installed():
     result = subprocess.run(["sb3-qtransformer", "train", "--help"], capture_output=True, text=True, check=True)
     assert "--lr-schedule" in result.stdout and "linear_log_n" in result.stdout
+
+
+def test_checkpoint_survives_a_write_that_dies(tmp_path, monkeypatch):
+    import stable_baselines3.common.base_class as base_class
+
+    model = QTransformer("MlpPolicy", "Pendulum-v1", learning_starts=10, batch_size=8, policy_kwargs=SMALL_POLICY)
+    model.learn(40)
+    path = tmp_path / "model.zip"
+    save_checkpoint(model, path)
+    model.learn(20, reset_num_timesteps=False)
+
+    def dies_mid_write(save_path, **_):
+        with open(save_path, "wb") as f:
+            f.write(b"PK\x03\x04 torn")
+        raise OSError("no space left on device")
+
+    monkeypatch.setattr(base_class, "save_to_zip_file", dies_mid_write)
+    with pytest.raises(OSError, match="no space"):
+        save_checkpoint(model, path)
+    assert QTransformer.load(path).num_timesteps == 40  # the previous checkpoint, whole
