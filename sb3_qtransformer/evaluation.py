@@ -65,6 +65,20 @@ class EvalCSVCallback(EvalCallback):
             with self.csv_path.open("w", newline="") as f:
                 csv.writer(f).writerow(CSV_FIELDS)
 
+    def keep_saved_evaluations(self, timesteps: int) -> None:
+        """On resume, start from the saved ``evaluations.npz``'s entries up to ``timesteps`` (SB3 rewrites that file
+        from its lists at each evaluation, which would drop the earlier invocations' ones)."""
+        path = Path(f"{self.log_path}.npz")
+        if self.log_path is None or not path.exists():
+            return
+        with np.load(path) as saved:
+            keep = saved["timesteps"] <= timesteps
+            self.evaluations_timesteps = saved["timesteps"][keep].tolist()
+            self.evaluations_results = saved["results"][keep].tolist()
+            self.evaluations_length = saved["ep_lengths"][keep].tolist()
+            if "successes" in saved.files:
+                self.evaluations_successes = saved["successes"][keep].tolist()
+
     def _on_step(self) -> bool:
         continue_training = super()._on_step()
         if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:

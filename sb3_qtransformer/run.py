@@ -238,8 +238,9 @@ def train_run(
     # clean reward: what the task pays
     eval_env = make_agents(config.task, 1, seed=config.seed + 10_000, env_kwargs=protocol.env_kwargs())
     total_timesteps = protocol.sb3_timesteps(config.timesteps, config.agents)
+    resumed = resume and model_path.exists()
     try:
-        if resume and model_path.exists():
+        if resumed:
             model = algorithm.load(model_path, env=env, device=config.device)
             _drop_rows_after(csv_path, model.num_timesteps)
             replay_path = out / REPLAY_FILE
@@ -267,6 +268,8 @@ def train_run(
             x_per_timestep=protocol.x_per_timestep(config.agents),
             callback_after_eval=SaveLatest(model_path, centering_path),
         )
+        if resumed:
+            evaluation.keep_saved_evaluations(model.num_timesteps)
         callbacks: list[BaseCallback] = [evaluation]
         if config.lr_schedule is not None:
             schedule_timesteps = protocol.sb3_timesteps(config.schedule_timesteps or config.timesteps, config.agents)

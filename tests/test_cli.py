@@ -3,6 +3,7 @@ import math
 import shutil
 import subprocess
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -53,6 +54,8 @@ def test_train_end_to_end_then_resume(tmp_path, capsys):
     assert "from step 300 (150 transitions in the replay buffer)" in printed
     assert "| 450 steps (resumed at 300) in " in printed  # the wall time and speed are this invocation's
     assert pd.read_csv(out / "eval.csv")["step"].tolist() == [150, 300, 450]
+    with np.load(out / "evaluations.npz") as saved:  # SB3's file keeps the first invocation's evaluations too
+        assert saved["timesteps"].tolist() == [150, 300, 450] and saved["results"].shape[0] == 3
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == 450 and summary["resumed_from_step"] == 300
     assert summary["steps_per_s"] == pytest.approx(150 / summary["wall_time_s"], rel=0.05, abs=0.2)
