@@ -4,7 +4,8 @@
   (1 gradient step per env step) and same ``learning_starts``; median of ``--repeats`` alternating
   rounds, and the ratio QT / SAC, with the greedy decode eager (as in the first 20k steps) and
   compiled (as `compile_decode="auto"` after them), and the fp32 body with the compiled decode (the default
-  before bf16 at width 64). ``--qt-kwargs`` changes QTransformer's side only
+  before bf16 at width 64), and both the decode and the loss compiled (``compile_update=True``).
+  ``--qt-kwargs`` changes QTransformer's side only
   (here and in the predict table), to measure a candidate default (e.g. ``'{"batch_size": 512}'``)
   against SAC at batch 256.
 - FLOPs of one QTransformer update (counted by ``torch.utils.flop_counter``), its achieved GFLOP/s,
@@ -15,7 +16,8 @@
   kwargs), fp32 vs bf16 autocast, against the update as it was when issue 9 was filed (fp32, one
   output per bin, within-step maxima from a forward pass of the target network) and the old path
   (the same with the smooth-bin basis), both with torch's per-tensor Adam loop (the current default is
-  the fused Adam step; the baseline also with the MLP's dropout on ``F.dropout``, as then), with this machine's
+  the fused Adam step; the baseline also with the MLP's dropout on ``F.dropout``, as then), and bf16 with
+  the loss compiled (``compile_update=True``), with this machine's
   fp32 and bf16 matmul peaks; medians of rounds that alternate between the paths.
 
     python benchmarks/speed.py --threads 1
@@ -99,6 +101,7 @@ UPDATE_PATHS = {  # name: (QTransformer kwargs, policy kwargs); the first is the
     "fp32, loop Adam": ({}, {"precision": "fp32", **LOOP_ADAM}),
     "fp32": ({}, {"precision": "fp32"}),
     "bf16": ({}, {"precision": "bf16"}),
+    "bf16, compiled loss": ({"compile_update": True}, {"precision": "bf16"}),
 }
 
 
@@ -223,6 +226,10 @@ def main() -> None:
         "qt-compiled": make(QTransformer, **with_policy_kwargs(qt_kwargs, compile_decode=True)),  # "auto" after them
         # the fp32 body (the default before bf16 at width 64), decode compiled: the baseline of the precision
         "qt-fp32-comp": make(QTransformer, **with_policy_kwargs(qt_kwargs, compile_decode=True, precision="fp32")),
+        # and the loss compiled too (compile_update=True)
+        "qt-comp-upd": make(
+            QTransformer, **with_policy_kwargs({**qt_kwargs, "compile_update": True}, compile_decode=True)
+        ),
         "sac": make(SAC, **common),
     }
     for model in models.values():
@@ -239,6 +246,7 @@ def main() -> None:
     print(f"ratio QT/SAC  {median['qtransformer'] / median['sac']:.2f} (decode eager, the first 20k steps)")
     print(f"ratio QT/SAC  {median['qt-compiled'] / median['sac']:.2f} (decode compiled: 'auto' after 20k)")
     print(f"ratio QT/SAC  {median['qt-fp32-comp'] / median['sac']:.2f} (fp32 body, decode compiled)")
+    print(f"ratio QT/SAC  {median['qt-comp-upd'] / median['sac']:.2f} (decode and loss compiled, compile_update)")
     if args.learn_only:
         return
 

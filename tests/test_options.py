@@ -149,3 +149,53 @@ def test_bf16_precision_trains_with_fp32_q_values():
     # the fp32 and bf16 bodies agree to bf16's precision
     model.q_net.precision = "fp32"
     assert th.allclose(model.q_net(th.zeros(4, 1), th.zeros(4, 2, dtype=th.long)), q, rtol=0.05, atol=0.05)
+
+
+def _losses_and_grads(model, batch, alpha=None):
+    model.policy.optimizer.zero_grad()
+    loss, td_loss, conservative_loss, _, _ = model._batch_losses(batch, alpha)
+    loss.backward()
+    return [loss, td_loss, conservative_loss], [p.grad.clone() for p in model.q_net.parameters()]
+
+
+def test_compiled_update_equals_eager_and_survives_save(tmp_path):
+    kwargs = dict(SMALL, eta=0.5, seed=3, policy_kwargs={**SMALL_POLICY, "precision": "fp32"})
+    model = QTransformer("MlpPolicy", ContextualProduct(), compile_update=True, **kwargs)
+    model.learn(120)  # 50 random steps, then an update per step: compiled at the first
+    assert model._compiled_losses is not None and model.compile_update  # no fallback
+    model.policy.set_training_mode(True)
+    batch = model.replay_buffer.sample(32)
+    compiled_losses, compiled_grads = _losses_and_grads(model, batch)
+    model.compile_update = False
+    eager_losses, eager_grads = _losses_and_grads(model, batch)
+    for compiled, eager in zip(compiled_losses, eager_losses, strict=True):
+        assert th.allclose(compiled, eager, rtol=1e-5, atol=1e-6)
+    for compiled, eager in zip(compiled_grads, eager_grads, strict=True):
+        assert th.allclose(compiled, eager, rtol=1e-4, atol=1e-6)
+    model.compile_update = True
+    model.save(tmp_path / "m.zip")
+    loaded = QTransformer.load(tmp_path / "m.zip", env=ContextualProduct())
+    assert loaded.compile_update and loaded._compiled_losses is None
+    loaded.learn(20, reset_num_timesteps=False)  # compiles its own
+    assert loaded._compiled_losses is not None
+
+
+def test_failed_update_compile_trains_eagerly(monkeypatch):
+    def broken_compile(fn, **kwargs):
+        def raises(*args, **kw):
+            raise RuntimeError("no C++ compiler")
+
+        return raises
+
+    monkeypatch.setattr(th, "compile", broken_compile)
+    model = QTransformer("MlpPolicy", ContextualProduct(), compile_update=True, **SMALL)
+    before = [p.detach().clone() for p in model.q_net.parameters()]
+    with pytest.warns(UserWarning, match="compile_update: torch.compile failed .*no C\\+\\+ compiler.*eagerly"):
+        model.learn(60)
+    assert not model.compile_update  # eager from now on
+    assert any(not th.equal(b, p) for b, p in zip(before, model.q_net.parameters(), strict=True))
+
+
+def test_compile_update_must_be_a_bool():
+    with pytest.raises(ValueError, match="compile_update must be True or False"):
+        QTransformer("MlpPolicy", ContextualProduct(), compile_update="yes")

@@ -174,6 +174,12 @@ class QTransformer(OffPolicyAlgorithm):
         1 / 0.1) so that each dimension's policy keeps ``target_entropy``, as SAC does
     :param target_entropy: entropy per action dimension, in nats, that a learned ``ent_coef`` aims at.
         "auto": SAC's -1 nat per dimension as bins of width 2 / K hold it, ``log(K / 2) - 1``
+    :param compile_update: ``torch.compile`` the loss (the forward, the targets, the TD and conservative terms)
+        and its backward, one static graph for the batch size, compiled at the first update (3-30 s on CPU).
+        The optimizer step and the target update stay eager. After a failed compile it warns and trains
+        eagerly. About 1.1-1.2x faster per update for the defaults in bf16 on a 2-core CPU
+        (``docs/benchmarks.md``). With dropout the masks are drawn inside the graph, which made the compiled
+        attention slower (``qtransformer/dropout.py``): leave it off for the paper's network
     :param stats_window_size: window size of the rollout logging
     :param tensorboard_log: log location for tensorboard (``None``: no logging)
     :param policy_kwargs: policy keyword arguments (``n_bins``, ``d_model``, ``n_layers``, ...)
@@ -224,6 +230,7 @@ class QTransformer(OffPolicyAlgorithm):
         backup: str = "max",
         ent_coef: str | float = "auto",
         target_entropy: str | float = "auto",
+        compile_update: bool = False,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -257,6 +264,8 @@ class QTransformer(OffPolicyAlgorithm):
             raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat}")
         if target_update_interval < 1:
             raise ValueError(f"target_update_interval must be >= 1, got {target_update_interval}")
+        if not isinstance(compile_update, bool):
+            raise ValueError(f"compile_update must be True or False, got {compile_update!r}")
         if not isinstance(env, str) and env is not None:
             self._check_action_space(env.action_space)  # before SB3's own, less explicit, checks
         super().__init__(
@@ -308,6 +317,8 @@ class QTransformer(OffPolicyAlgorithm):
         self.backup = backup
         self.ent_coef = ent_coef
         self.target_entropy = target_entropy
+        self.compile_update = compile_update
+        self._compiled_losses: Any = None  # torch.compile of _losses (compile_update), made at the first update
         self.log_ent_coef: th.Tensor | None = None  # learned alpha (backup="soft", ent_coef="auto...")
         self.ent_coef_tensor: th.Tensor | None = None  # fixed alpha
         self.ent_coef_optimizer: th.optim.Adam | None = None
@@ -523,40 +534,11 @@ class QTransformer(OffPolicyAlgorithm):
         self._update_learning_rate(optimizers)
 
         losses, td_losses, conservative_losses, q_means, alphas, entropies = [], [], [], [], [], []
-        conservative = self.eta > 0 and self.regularizer != "none"  # a term over all bins, with gradients
         for _ in range(gradient_steps):
             alpha = self._alpha() if self.backup == "soft" else None
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-            # For n-step replay, the discount is gamma**n (when no early termination)
-            discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
-            action_bins = actions_to_bins(replay_data.actions.flatten(1), self.n_bins)  # (B, N)
-
-            q_taken, q_values = self.q_net.taken_and_all_q_values(
-                replay_data.observations, action_bins, grad_all_bins=conservative
-            )  # (B, N, H), (B, N, H, K)
-            targets = self.compute_targets(
-                replay_data.observations,
-                action_bins,
-                replay_data.next_observations,
-                replay_data.rewards * self.reward_scale,
-                replay_data.dones,
-                discounts,
-                same_step_q=q_values.detach() if self.same_step_target == "online" else None,
-                temperature=alpha,
-            )  # (B, N)
-            if self.mc_return_bound and hasattr(replay_data, "mc_returns"):
-                # Q(s, a^{1:i}) >= Q(s, a) >= the return the data obtained (Q-Transformer's lower bound)
-                targets = targets.maximum(replay_data.mc_returns * self.reward_scale)
-
-            targets = targets.unsqueeze(2).expand_as(q_taken)
-            if self.td_loss == "huber":
-                td_loss = F.smooth_l1_loss(q_taken, targets)
-            else:
-                td_loss = F.mse_loss(q_taken, targets)  # eq. 6, averaged over dimensions
-            loss = td_loss
-            if conservative:
-                conservative_loss = self.conservative_loss(q_values, action_bins, q_taken)
-                loss = td_loss + self.eta * conservative_loss  # eq. 8
+            loss, td_loss, conservative_loss, q_taken, q_values = self._batch_losses(replay_data, alpha)
+            if conservative_loss is not None:
                 conservative_losses.append(conservative_loss.detach())
 
             if alpha is not None:  # SAC's temperature loss, per dimension: raise alpha when entropy is too low
@@ -592,6 +574,60 @@ class QTransformer(OffPolicyAlgorithm):
         if alphas:
             self.logger.record("train/ent_coef", th.stack(alphas).mean().item())
             self.logger.record("train/entropy", th.stack(entropies).mean().item())
+
+    def _losses(
+        self, replay_data: Any, alpha: th.Tensor | None
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor | None, th.Tensor, th.Tensor]:
+        """One batch's loss (eq. 6, plus eq. 8's conservative term): loss, TD loss, conservative loss (or None),
+        the taken bins' Q-values (B, N, H) and every bin's (B, N, H, K)."""
+        # For n-step replay, the discount is gamma**n (when no early termination)
+        discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
+        action_bins = actions_to_bins(replay_data.actions.flatten(1), self.n_bins)  # (B, N)
+        conservative = self.eta > 0 and self.regularizer != "none"  # a term over all bins, with gradients
+
+        q_taken, q_values = self.q_net.taken_and_all_q_values(
+            replay_data.observations, action_bins, grad_all_bins=conservative
+        )  # (B, N, H), (B, N, H, K)
+        targets = self.compute_targets(
+            replay_data.observations,
+            action_bins,
+            replay_data.next_observations,
+            replay_data.rewards * self.reward_scale,
+            replay_data.dones,
+            discounts,
+            same_step_q=q_values.detach() if self.same_step_target == "online" else None,
+            temperature=alpha,
+        )  # (B, N)
+        if self.mc_return_bound and hasattr(replay_data, "mc_returns"):
+            # Q(s, a^{1:i}) >= Q(s, a) >= the return the data obtained (Q-Transformer's lower bound)
+            targets = targets.maximum(replay_data.mc_returns * self.reward_scale)
+
+        targets = targets.unsqueeze(2).expand_as(q_taken)
+        if self.td_loss == "huber":
+            td_loss = F.smooth_l1_loss(q_taken, targets)
+        else:
+            td_loss = F.mse_loss(q_taken, targets)  # eq. 6, averaged over dimensions
+        if not conservative:
+            return td_loss, td_loss, None, q_taken, q_values
+        conservative_loss = self.conservative_loss(q_values, action_bins, q_taken)
+        return td_loss + self.eta * conservative_loss, td_loss, conservative_loss, q_taken, q_values  # eq. 8
+
+    def _batch_losses(
+        self, replay_data: Any, alpha: th.Tensor | None
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor | None, th.Tensor, th.Tensor]:
+        """``_losses``, compiled with ``compile_update`` (eagerly from a failed compile on)."""
+        if self.compile_update:
+            if self._compiled_losses is None:
+                self._compiled_losses = th.compile(self._losses, dynamic=False)
+            try:
+                return self._compiled_losses(replay_data, alpha)
+            except Exception as error:  # no C++ compiler, an op inductor cannot lower: train eagerly
+                warnings.warn(
+                    f"compile_update: torch.compile failed ({type(error).__name__}: {error}); training eagerly",
+                    stacklevel=2,
+                )
+                self.compile_update = False
+        return self._losses(replay_data, alpha)
 
     # --- acting (eq. 1) ---------------------------------------------------------------------------
     def predict(
@@ -666,7 +702,10 @@ class QTransformer(OffPolicyAlgorithm):
         return model
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "q_net", "q_net_target", "_hold_left", "_held_action", "_repeated"]
+        return [
+            *super()._excluded_save_params(),
+            *("q_net", "q_net_target", "_hold_left", "_held_action", "_repeated", "_compiled_losses"),
+        ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         if self.ent_coef_optimizer is not None:
