@@ -114,7 +114,7 @@ def update_table(device: str = "cpu", batches: tuple[int, ...] = (256, 512, 2048
         print("batch  " + "  ".join(f"{name:>30s}" for name in UPDATE_PATHS))
         models = {}
         for name, (algo_kwargs, policy_kwargs) in UPDATE_PATHS.items():
-            kwargs = {**base, **algo_kwargs, "learning_starts": 0}
+            kwargs = {"compile_update": False, **base, **algo_kwargs, "learning_starts": 0}
             base_policy = base.get("policy_kwargs", {})
             optimizer_kwargs = {**base_policy.get("optimizer_kwargs", {}), **policy_kwargs.get("optimizer_kwargs", {})}
             kwargs["policy_kwargs"] = {**base_policy, **policy_kwargs, "optimizer_kwargs": optimizer_kwargs}
@@ -217,7 +217,7 @@ def main() -> None:
         return
 
     common = {**COMMON, "device": args.device}
-    qt_kwargs = {**common, **args.qt_kwargs}
+    qt_kwargs = {**common, "compile_update": False, **args.qt_kwargs}  # eager loss unless asked ("auto": after 10k)
     if args.predict_only:  # the two models it times (it builds its compiled and eager copies itself)
         predict_table(make(QTransformer, **qt_kwargs), make(SAC, **common), qt_kwargs)
         return
@@ -226,7 +226,7 @@ def main() -> None:
         "qt-compiled": make(QTransformer, **with_policy_kwargs(qt_kwargs, compile_decode=True)),  # "auto" after them
         # the fp32 body (the default before bf16 at width 64), decode compiled: the baseline of the precision
         "qt-fp32-comp": make(QTransformer, **with_policy_kwargs(qt_kwargs, compile_decode=True, precision="fp32")),
-        # and the loss compiled too (compile_update=True)
+        # and the loss compiled too (compile_update=True): the defaults after 20k decodes and 10k updates
         "qt-comp-upd": make(
             QTransformer, **with_policy_kwargs({**qt_kwargs, "compile_update": True}, compile_decode=True)
         ),
@@ -243,7 +243,7 @@ def main() -> None:
     print(f"\n## learn() env steps/s, door-unlock-v3, {label}batch 256, 1 update per step (median of rounds)")
     for name, values in speeds.items():
         print(f"{name:13s} {median[name]:7.1f}   rounds: {', '.join(f'{v:.1f}' for v in values)}")
-    print(f"ratio QT/SAC  {median['qtransformer'] / median['sac']:.2f} (decode eager, the first 20k steps)")
+    print(f"ratio QT/SAC  {median['qtransformer'] / median['sac']:.2f} (decode and loss eager, the first 10k steps)")
     print(f"ratio QT/SAC  {median['qt-compiled'] / median['sac']:.2f} (decode compiled: 'auto' after 20k)")
     print(f"ratio QT/SAC  {median['qt-fp32-comp'] / median['sac']:.2f} (fp32 body, decode compiled)")
     print(f"ratio QT/SAC  {median['qt-comp-upd'] / median['sac']:.2f} (decode and loss compiled, compile_update)")

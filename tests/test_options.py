@@ -196,6 +196,21 @@ def test_failed_update_compile_trains_eagerly(monkeypatch):
     assert any(not th.equal(b, p) for b, p in zip(before, model.q_net.parameters(), strict=True))
 
 
-def test_compile_update_must_be_a_bool():
-    with pytest.raises(ValueError, match="compile_update must be True or False"):
+@pytest.mark.parametrize("dropout", [0.0, 0.1])
+def test_auto_compiles_the_update_of_long_runs_without_dropout(monkeypatch, dropout):
+    from sb3_qtransformer.qtransformer import qtransformer
+
+    model = QTransformer(
+        "MlpPolicy", ContextualProduct(), **{**SMALL, "policy_kwargs": {**SMALL_POLICY, "dropout": dropout}}
+    )
+    assert model.compile_update == "auto"
+    model.learn(100)  # 50 updates
+    assert model._compiled_losses is None  # a short run: eager
+    monkeypatch.setattr(qtransformer, "COMPILE_UPDATE_AFTER", 60)
+    model.learn(30, reset_num_timesteps=False)
+    assert (model._compiled_losses is not None) == (dropout == 0) and model.compile_update == "auto"
+
+
+def test_compile_update_must_be_true_false_or_auto():
+    with pytest.raises(ValueError, match="compile_update must be True, False or 'auto'"):
         QTransformer("MlpPolicy", ContextualProduct(), compile_update="yes")

@@ -28,7 +28,13 @@ from sb3_qtransformer.qtransformer.policies import (
     QTransformerPolicy,
     actions_to_bins,
     bins_to_actions,
+    true_false_or,
 )
+
+# compile_update="auto": eager updates before the loss is compiled. On the 2-core CPU here the compile takes 3-30 s
+# and saves about 3 ms per update at batch 256 (learn() 1.22x, docs/benchmarks.md), so it pays back within about
+# 10k updates: runs of 20k env steps or fewer (at action_repeat 2) never compile.
+COMPILE_UPDATE_AFTER = 10_000
 
 SelfQTransformer = TypeVar("SelfQTransformer", bound="QTransformer")
 
@@ -175,11 +181,11 @@ class QTransformer(OffPolicyAlgorithm):
     :param target_entropy: entropy per action dimension, in nats, that a learned ``ent_coef`` aims at.
         "auto": SAC's -1 nat per dimension as bins of width 2 / K hold it, ``log(K / 2) - 1``
     :param compile_update: ``torch.compile`` the loss (the forward, the targets, the TD and conservative terms)
-        and its backward, one static graph for the batch size, compiled at the first update (3-30 s on CPU).
-        The optimizer step and the target update stay eager. After a failed compile it warns and trains
-        eagerly. About 1.1-1.2x faster per update for the defaults in bf16 on a 2-core CPU
-        (``docs/benchmarks.md``). With dropout the masks are drawn inside the graph, which made the compiled
-        attention slower (``qtransformer/dropout.py``): leave it off for the paper's network
+        and its backward, one static graph for the batch size (3-30 s on CPU); the optimizer step and the target
+        update stay eager. ``True``: from the first update; ``"auto"`` (default): after ``COMPILE_UPDATE_AFTER``
+        eager updates, for networks without dropout (whose masks would be drawn inside the graph, which made the
+        compiled attention slower, ``qtransformer/dropout.py``); ``False``: never. After a failed compile it warns
+        and trains eagerly. ``learn()`` at the defaults is about 1.2x faster with it (``docs/benchmarks.md``)
     :param stats_window_size: window size of the rollout logging
     :param tensorboard_log: log location for tensorboard (``None``: no logging)
     :param policy_kwargs: policy keyword arguments (``n_bins``, ``d_model``, ``n_layers``, ...)
@@ -230,7 +236,7 @@ class QTransformer(OffPolicyAlgorithm):
         backup: str = "max",
         ent_coef: str | float = "auto",
         target_entropy: str | float = "auto",
-        compile_update: bool = False,
+        compile_update: bool | str = "auto",
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -264,8 +270,7 @@ class QTransformer(OffPolicyAlgorithm):
             raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat}")
         if target_update_interval < 1:
             raise ValueError(f"target_update_interval must be >= 1, got {target_update_interval}")
-        if not isinstance(compile_update, bool):
-            raise ValueError(f"compile_update must be True or False, got {compile_update!r}")
+        compile_update = true_false_or("compile_update", compile_update, "auto")
         if not isinstance(env, str) and env is not None:
             self._check_action_space(env.action_space)  # before SB3's own, less explicit, checks
         super().__init__(
@@ -615,8 +620,8 @@ class QTransformer(OffPolicyAlgorithm):
     def _batch_losses(
         self, replay_data: Any, alpha: th.Tensor | None
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor | None, th.Tensor, th.Tensor]:
-        """``_losses``, compiled with ``compile_update`` (eagerly from a failed compile on)."""
-        if self.compile_update:
+        """``_losses``, compiled as ``compile_update`` says (eagerly from a failed compile on)."""
+        if self._compile_update_now():
             if self._compiled_losses is None:
                 self._compiled_losses = th.compile(self._losses, dynamic=False)
             try:
@@ -628,6 +633,12 @@ class QTransformer(OffPolicyAlgorithm):
                 )
                 self.compile_update = False
         return self._losses(replay_data, alpha)
+
+    def _compile_update_now(self) -> bool:
+        if self.compile_update != "auto":
+            return bool(self.compile_update)
+        has_dropout = any(block.dropout > 0 for block in self.q_net.blocks)
+        return self._n_updates >= COMPILE_UPDATE_AFTER and not has_dropout
 
     # --- acting (eq. 1) ---------------------------------------------------------------------------
     def predict(
