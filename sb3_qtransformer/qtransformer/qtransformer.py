@@ -33,7 +33,7 @@ from sb3_qtransformer.qtransformer.policies import (
 
 # compile_update="auto": eager updates before the loss is compiled. On the 2-core CPU here the compile takes 3-30 s
 # and saves about 3 ms per update at batch 256 (learn() 1.22x, docs/benchmarks.md), so it pays back within about
-# 10k updates: runs of 20k env steps or fewer (at action_repeat 2) never compile.
+# 10k updates: runs of fewer updates (one per env step at the defaults, past learning_starts) never compile.
 COMPILE_UPDATE_AFTER = 10_000
 
 SelfQTransformer = TypeVar("SelfQTransformer", bound="QTransformer")
