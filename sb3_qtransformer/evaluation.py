@@ -68,10 +68,9 @@ class EvalCSVCallback(EvalCallback):
     def keep_saved_evaluations(self, timesteps: int) -> None:
         """On resume, start from the saved ``evaluations.npz``'s entries up to ``timesteps`` (SB3 rewrites that file
         from its lists at each evaluation, which would drop the earlier invocations' ones)."""
-        path = Path(f"{self.log_path}.npz")
-        if self.log_path is None or not path.exists():
+        if self.log_path is None or not Path(f"{self.log_path}.npz").exists():
             return
-        with np.load(path) as saved:
+        with np.load(f"{self.log_path}.npz") as saved:
             keep = saved["timesteps"] <= timesteps
             self.evaluations_timesteps = saved["timesteps"][keep].tolist()
             self.evaluations_results = saved["results"][keep].tolist()

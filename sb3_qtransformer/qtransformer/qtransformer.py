@@ -637,8 +637,8 @@ class QTransformer(OffPolicyAlgorithm):
     def _compile_update_now(self) -> bool:
         if self.compile_update != "auto":
             return bool(self.compile_update)
-        has_dropout = any(block.dropout > 0 for block in self.q_net.blocks)
-        return self._n_updates >= COMPILE_UPDATE_AFTER and not has_dropout
+        # the count first: the first 10k updates of the training step skip the scan of the blocks
+        return self._n_updates >= COMPILE_UPDATE_AFTER and not any(block.dropout > 0 for block in self.q_net.blocks)
 
     # --- acting (eq. 1) ---------------------------------------------------------------------------
     def predict(
