@@ -16,9 +16,10 @@
   kwargs), fp32 vs bf16 autocast, against the update as it was when issue 9 was filed (fp32, one
   output per bin, within-step maxima from a forward pass of the target network) and the old path
   (the same with the smooth-bin basis), both with torch's per-tensor Adam loop (the current default is
-  the fused Adam step; the baseline also with the MLP's dropout on ``F.dropout``, as then), and bf16 with
-  the loss compiled (``compile_update=True``), with this machine's
-  fp32 and bf16 matmul peaks; medians of rounds that alternate between the paths.
+  the fused Adam step; the baseline also with the MLP's dropout on ``F.dropout``, as then), and fp32 and bf16
+  with the loss compiled (``compile_update=True``), with this machine's fp32 and bf16 matmul peaks; medians of
+  rounds that alternate between the paths. On a CPU without fast bf16 (no AMX or AVX512-BF16) the bf16 rows
+  are left out, as ``precision="auto"`` is fp32 there.
 
     python benchmarks/speed.py --threads 1
     python benchmarks/speed.py --device cuda   # on a GPU machine: the same tables with absolute times
@@ -45,6 +46,7 @@ from sb3_qtransformer import QTransformer
 from sb3_qtransformer.envs import make_agents
 from sb3_qtransformer.protocols import get_protocol
 from sb3_qtransformer.qtransformer import policies
+from sb3_qtransformer.qtransformer.precision import bf16_supported
 
 COMMON = {"batch_size": 256, "train_freq": 1, "gradient_steps": 1, "learning_starts": 1000}
 
@@ -100,6 +102,7 @@ UPDATE_PATHS = {  # name: (QTransformer kwargs, policy kwargs); the first is the
     "old (fp32, target-net maxima)": ({"same_step_target": "target"}, {"precision": "fp32", **LOOP_ADAM}),
     "fp32, loop Adam": ({}, {"precision": "fp32", **LOOP_ADAM}),
     "fp32": ({}, {"precision": "fp32"}),
+    "fp32, compiled loss": ({"compile_update": True}, {"precision": "fp32"}),
     "bf16": ({}, {"precision": "bf16"}),
     "bf16, compiled loss": ({"compile_update": True}, {"precision": "bf16"}),
 }
@@ -109,11 +112,15 @@ def update_table(device: str = "cpu", batches: tuple[int, ...] = (256, 512, 2048
     """ms per update (median of alternating rounds) and its ratio to the first path (issue 9's baseline), for the
     default and the paper's network."""
     env = make_agents("door-unlock-v3", 1, seed=0)
+    paths = UPDATE_PATHS
+    if not bf16_supported(device):  # forced bf16 would run unvectorized matmuls: hours, and nothing a user runs
+        paths = {name: path for name, path in UPDATE_PATHS.items() if not name.startswith("bf16")}
+        print(f"\nbf16 rows left out: this {device} has no fast bf16 (AMX, AVX512-BF16); precision='auto' is fp32")
     for network, base in (("default", {}), ("paper", get_protocol("paper").algo_kwargs(1))):
-        print(f"\n## update time, {network} network (ms per update; speed-up vs {next(iter(UPDATE_PATHS))})")
-        print("batch  " + "  ".join(f"{name:>30s}" for name in UPDATE_PATHS))
+        print(f"\n## update time, {network} network (ms per update; speed-up vs {next(iter(paths))})")
+        print("batch  " + "  ".join(f"{name:>30s}" for name in paths))
         models = {}
-        for name, (algo_kwargs, policy_kwargs) in UPDATE_PATHS.items():
+        for name, (algo_kwargs, policy_kwargs) in paths.items():
             kwargs = {"compile_update": False, **base, **algo_kwargs, "learning_starts": 0}
             base_policy = base.get("policy_kwargs", {})
             optimizer_kwargs = {**base_policy.get("optimizer_kwargs", {}), **policy_kwargs.get("optimizer_kwargs", {})}
@@ -121,7 +128,7 @@ def update_table(device: str = "cpu", batches: tuple[int, ...] = (256, 512, 2048
             models[name] = QTransformer("MlpPolicy", env, seed=0, device=device, **kwargs)
             models[name].learn(300)
         times: dict[str, dict[int, float]] = {name: {} for name in models}
-        old = next(iter(UPDATE_PATHS))
+        old = next(iter(paths))
         for batch in batches:  # alternating rounds over the paths, so host drift hits them alike
             n = max(3, 2048 // batch)
             rounds: dict[str, list[float]] = {name: [] for name in models}

@@ -196,19 +196,19 @@ def test_failed_update_compile_trains_eagerly(monkeypatch):
     assert any(not th.equal(b, p) for b, p in zip(before, model.q_net.parameters(), strict=True))
 
 
-@pytest.mark.parametrize("dropout", [0.0, 0.1])
-def test_auto_compiles_the_update_of_long_runs_without_dropout(monkeypatch, dropout):
+@pytest.mark.parametrize("dropout, precision", [(0.0, "bf16"), (0.1, "bf16"), (0.0, "fp32")])
+def test_auto_compiles_the_update_of_long_bf16_runs_without_dropout(monkeypatch, dropout, precision):
     from sb3_qtransformer.qtransformer import qtransformer
 
-    model = QTransformer(
-        "MlpPolicy", ContextualProduct(), **{**SMALL, "policy_kwargs": {**SMALL_POLICY, "dropout": dropout}}
-    )
+    policy_kwargs = {**SMALL_POLICY, "dropout": dropout, "precision": precision}
+    model = QTransformer("MlpPolicy", ContextualProduct(), **{**SMALL, "policy_kwargs": policy_kwargs})
     assert model.compile_update == "auto"
     model.learn(100)  # 50 updates
     assert model._compiled_losses is None  # a short run: eager
     monkeypatch.setattr(qtransformer, "COMPILE_UPDATE_AFTER", 60)
     model.learn(30, reset_num_timesteps=False)
-    assert (model._compiled_losses is not None) == (dropout == 0) and model.compile_update == "auto"
+    compiles = dropout == 0 and precision == "bf16"  # fp32: the compile measured no gain
+    assert (model._compiled_losses is not None) == compiles and model.compile_update == "auto"
 
 
 def test_compile_update_must_be_true_false_or_auto():

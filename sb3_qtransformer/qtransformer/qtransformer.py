@@ -32,8 +32,9 @@ from sb3_qtransformer.qtransformer.policies import (
 )
 
 # compile_update="auto": eager updates before the loss is compiled. On the 2-core CPU here the compile takes 3-30 s
-# and saves about 3 ms per update at batch 256 (learn() 1.22x, docs/benchmarks.md), so it pays back within about
-# 10k updates: runs of fewer updates (one per env step at the defaults, past learning_starts) never compile.
+# and, in bf16, saves about 3 ms per update at batch 256 (learn() 1.22x, docs/benchmarks.md), so it pays back within
+# about 10k updates: runs of fewer updates (one per env step at the defaults, past learning_starts) never compile.
+# In fp32 it gains nothing on CPU (0.93x-1.03x: the casts that it fuses are bf16's), so "auto" compiles bf16 only.
 COMPILE_UPDATE_AFTER = 10_000
 
 SelfQTransformer = TypeVar("SelfQTransformer", bound="QTransformer")
@@ -183,9 +184,10 @@ class QTransformer(OffPolicyAlgorithm):
     :param compile_update: ``torch.compile`` the loss (the forward, the targets, the TD and conservative terms)
         and its backward, one static graph for the batch size (3-30 s on CPU); the optimizer step and the target
         update stay eager. ``True``: from the first update; ``"auto"`` (default): after ``COMPILE_UPDATE_AFTER``
-        eager updates, for networks without dropout (whose masks would be drawn inside the graph, which made the
-        compiled attention slower, ``qtransformer/dropout.py``); ``False``: never. After a failed compile it warns
-        and trains eagerly. ``learn()`` at the defaults is about 1.2x faster with it (``docs/benchmarks.md``)
+        eager updates, for networks whose body runs in bf16 (in fp32 the compile measured no gain) and without
+        dropout (whose masks would be drawn inside the graph, which made the compiled attention slower,
+        ``qtransformer/dropout.py``); ``False``: never. After a failed compile it warns and trains eagerly.
+        ``learn()`` at the bf16 defaults is about 1.2x faster with it (``docs/benchmarks.md``)
     :param stats_window_size: window size of the rollout logging
     :param tensorboard_log: log location for tensorboard (``None``: no logging)
     :param policy_kwargs: policy keyword arguments (``n_bins``, ``d_model``, ``n_layers``, ...)
@@ -637,8 +639,12 @@ class QTransformer(OffPolicyAlgorithm):
     def _compile_update_now(self) -> bool:
         if self.compile_update != "auto":
             return bool(self.compile_update)
-        # the count first: the first 10k updates of the training step skip the scan of the blocks
-        return self._n_updates >= COMPILE_UPDATE_AFTER and not any(block.dropout > 0 for block in self.q_net.blocks)
+        # the count first: the first 10k updates of the training step skip the checks of the network
+        return (
+            self._n_updates >= COMPILE_UPDATE_AFTER
+            and self.q_net.bf16()
+            and not any(block.dropout > 0 for block in self.q_net.blocks)
+        )
 
     # --- acting (eq. 1) ---------------------------------------------------------------------------
     def predict(
