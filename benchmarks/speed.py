@@ -115,7 +115,7 @@ def update_table(device: str = "cpu", batches: tuple[int, ...] = (256, 512, 2048
     paths = UPDATE_PATHS
     if not bf16_supported(device):  # forced bf16 would run unvectorized matmuls: hours, and nothing a user runs
         paths = {name: path for name, path in UPDATE_PATHS.items() if not name.startswith("bf16")}
-        print(f"\nbf16 rows left out: this {device} has no fast bf16 (AMX, AVX512-BF16); precision='auto' is fp32")
+        print(f"\nbf16 rows left out: no fast bf16 on this {device} (CPU: AMX or AVX512-BF16); 'auto' is fp32")
     for network, base in (("default", {}), ("paper", get_protocol("paper").algo_kwargs(1))):
         print(f"\n## update time, {network} network (ms per update; speed-up vs {next(iter(paths))})")
         print("batch  " + "  ".join(f"{name:>30s}" for name in paths))

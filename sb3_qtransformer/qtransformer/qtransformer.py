@@ -34,7 +34,7 @@ from sb3_qtransformer.qtransformer.policies import (
 # compile_update="auto": eager updates before the loss is compiled. On the 2-core CPU here the compile takes 3-30 s
 # and, in bf16, saves about 3 ms per update at batch 256 (learn() 1.22x, docs/benchmarks.md), so it pays back within
 # about 10k updates: runs of fewer updates (one per env step at the defaults, past learning_starts) never compile.
-# In fp32 it gains nothing on CPU (0.93x-1.03x: the casts that it fuses are bf16's), so "auto" compiles bf16 only.
+# In fp32 it measured no gain on CPU (0.89x-1.06x, docs/benchmarks.md), so "auto" compiles a bf16 body only.
 COMPILE_UPDATE_AFTER = 10_000
 
 SelfQTransformer = TypeVar("SelfQTransformer", bound="QTransformer")
