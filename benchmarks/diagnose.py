@@ -12,6 +12,13 @@ its spread over bins (max - min: the scale of the action gap the argmax has to r
     python benchmarks/diagnose.py --task reach-v3 --steps 20000 --kwargs '{"same_step_target": "target"}'
     python benchmarks/diagnose.py --kwargs '{"policy_kwargs": {"bin_basis": null}}' --name per-bin
     python benchmarks/diagnose.py --action-noise 0.1 --name gauss01   # TD3-style noise on top of epsilon
+    python benchmarks/diagnose.py --task hammer-v3 --protocol paper-small --steps 200000 --every 10000
+
+With ``--protocol``, the env and hyperparameters are the protocol's and ``--steps`` / ``--every`` count its x-axis
+(raw env steps of one agent). Each line then also gives ``q_data``, the mean Q-value of the dataset's actions over
+the last 2,000 stored decisions, and ``mc_return``, the discounted return the data obtained from those states to the
+end of their episode (both in the learner's reward scale; an episode cut by the time limit counts as ended, so
+``mc_return`` is a lower bound there): ``q_data`` far above ``mc_return`` is overestimation.
 """
 
 import argparse
@@ -26,12 +33,15 @@ from stable_baselines3.common.noise import NormalActionNoise
 
 from sb3_qtransformer import QTransformer
 from sb3_qtransformer.envs import make_agents
+from sb3_qtransformer.protocols import get_protocol
+from sb3_qtransformer.qtransformer.policies import actions_to_bins
 
 
 class Diagnostics(BaseCallback):
-    def __init__(self, eval_env, every: int, episodes: int, name: str):
+    def __init__(self, eval_env, every: int, episodes: int, name: str, x_per_timestep: float = 1.0):
         super().__init__()
         self.eval_env, self.every, self.episodes, self.name = eval_env, every, episodes, name
+        self.x_per_timestep = x_per_timestep
         self.start = time.perf_counter()
 
     def _on_step(self) -> bool:
@@ -55,19 +65,43 @@ class Diagnostics(BaseCallback):
             q_first = self.model.q_net.first_dim_q_values(recent).amin(dim=1)  # (500, K)
             q_greedy = q_first.amax(dim=1).mean()
             q_spread = (q_first.amax(dim=1) - q_first.amin(dim=1)).mean()  # the action gap's scale
+        q_data, mc_return = self.data_q_and_returns(2_000)
         soft = ""  # backup="soft": its alpha and the policy's entropy per dimension (nats)
         if "train/ent_coef" in logged:
             soft = f"alpha={logged['train/ent_coef']:.3g} entropy={logged['train/entropy']:.2f} "
         print(
-            f"{self.name} t={self.num_timesteps} eval_reward={reward:.0f} success={np.mean(successes):.2f} "
+            f"{self.name} t={self.num_timesteps * self.x_per_timestep:.0f} eval_reward={reward:.0f} "
+            f"success={np.mean(successes):.2f} "
             f"q_mean={logged.get('train/q_mean', 0.0):.1f} td_loss={logged.get('train/td_loss', 0.0):.2f} "
             f"reward_so_far={seen.mean():.2f} recent_reward={seen[-self.every :].mean():.2f} "
             f"greedy_bins_per_dim={spread} greedy_at_edge={[round(float(e), 2) for e in edge]} "
             f"q_greedy_dim1={float(q_greedy):.1f} q_spread_dim1={float(q_spread):.2f} "
-            f"{soft}{time.perf_counter() - self.start:.0f}s",
+            f"q_data={q_data:.1f} mc_return={mc_return:.1f} {soft}{time.perf_counter() - self.start:.0f}s",
             flush=True,
         )
         return True
+
+    def data_q_and_returns(self, window: int) -> tuple[float, float]:
+        """Mean Q (min over heads, last dimension) of the stored actions over the last ``window`` decisions, and
+        the discounted return from each of those states to its episode's end, both in the learner's reward scale."""
+        model, buffer = self.model, self.model.replay_buffer
+        end = buffer.size()
+        start = max(0, end - window)
+        rewards = buffer.rewards[start:end, 0] * model.reward_scale
+        ends = np.logical_or(buffer.dones[start:end, 0], buffer.timeouts[start:end, 0])
+        returns, running = np.zeros_like(rewards), 0.0
+        for index in range(len(rewards) - 1, -1, -1):
+            running = rewards[index] + model.gamma * running * (1.0 - float(ends[index]))
+            returns[index] = running
+        complete = np.flatnonzero(ends)  # states after the last episode end have no complete return yet
+        last = complete[-1] + 1 if len(complete) else 0
+        if last == 0:
+            return float("nan"), float("nan")
+        obs = th.as_tensor(buffer.observations[start : start + last, 0]).float()
+        actions = th.as_tensor(buffer.actions[start : start + last, 0]).float()
+        with th.no_grad():
+            q_taken, _ = model.q_net.taken_and_all_q_values(obs, actions_to_bins(actions, model.n_bins))
+        return float(q_taken[:, -1].amin(dim=-1).mean()), float(returns[:last].mean())
 
 
 def main() -> None:
@@ -80,15 +114,22 @@ def main() -> None:
     parser.add_argument("--kwargs", default="{}", help="QTransformer kwargs as JSON")
     parser.add_argument("--action-noise", type=float, default=0.0, help="sigma of Gaussian action noise (0: none)")
     parser.add_argument("--name", default="run")
+    parser.add_argument("--protocol", default=None, help="a training protocol (sb3_qtransformer.protocols)")
     args = parser.parse_args()
     th.set_num_threads(1)
-    env, eval_env = make_agents(args.task, 1, seed=args.seed), make_agents(args.task, 1, seed=10_000 + args.seed)
-    kwargs = json.loads(args.kwargs)
+    protocol = get_protocol(args.protocol or "default")
+    env_kwargs = protocol.env_kwargs()
+    env = make_agents(args.task, 1, seed=args.seed, env_kwargs=env_kwargs)
+    eval_env = make_agents(args.task, 1, seed=10_000 + args.seed, env_kwargs=env_kwargs)
+    kwargs = {**protocol.algo_kwargs(1), **json.loads(args.kwargs)}
     if args.action_noise > 0:
         dims = env.action_space.shape[0]
         kwargs["action_noise"] = NormalActionNoise(np.zeros(dims), args.action_noise * np.ones(dims))
     model = QTransformer("MlpPolicy", env, seed=args.seed, **kwargs)
-    model.learn(args.steps, callback=Diagnostics(eval_env, args.every, args.episodes, args.name))
+    diagnostics = Diagnostics(
+        eval_env, protocol.sb3_timesteps(args.every, 1), args.episodes, args.name, protocol.x_per_timestep(1)
+    )
+    model.learn(protocol.sb3_timesteps(args.steps, 1), callback=diagnostics)
 
 
 if __name__ == "__main__":

@@ -26,7 +26,9 @@ from pathlib import Path
 from typing import Any
 
 import torch as th
+from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_qtransformer.envs import check_backend, check_task, make_agents
 from sb3_qtransformer.evaluation import CSV_FIELDS, EvalCSVCallback
@@ -36,6 +38,8 @@ from sb3_qtransformer.qtransformer.buffers import load_replay, save_replay
 from sb3_qtransformer.schedules import LRScheduleCallback, check_schedule_name
 
 REPLAY_FILE = "replay.npz"
+ALGOS = ("qtransformer", "sac")
+SAC_KWARGS = {"batch_size": 256, "train_freq": 1, "gradient_steps": 1}  # the baseline's; the rest SAC's defaults
 STEP_UNITS = {False: "steps", True: "env steps per agent"}
 PACKAGES = ("sb3-qtransformer", "stable-baselines3", "torch", "gymnasium", "metaworld", "mujoco", "numpy")
 
@@ -46,9 +50,12 @@ class RunConfig:
     the protocol's (``sb3_qtransformer.protocols``). ``timesteps``, ``eval_freq`` and ``schedule_timesteps``
     count the protocol's way: SB3 timesteps of all agents for ``default``, raw env steps of one agent for
     the others. ``schedule_timesteps`` (default: ``timesteps``) is the T that ``lr_schedule`` is laid out for;
-    a larger one runs the start of a longer run's schedule."""
+    a larger one runs the start of a longer run's schedule. ``algo="sac"`` trains SB3's SAC on the same envs,
+    evaluation and files instead (the baseline; batch 256, one update per decision, its other defaults; it sees
+    the env's reward, unscaled), with ``hyperparams`` as SAC keyword arguments."""
 
     task: str = "door-unlock-v3"
+    algo: str = "qtransformer"
     protocol: str = "default"
     agents: int = 1
     backend: str = "subproc"
@@ -69,6 +76,10 @@ class RunConfig:
 
     def __post_init__(self) -> None:
         self.task = check_task(self.task)
+        if self.algo not in ALGOS:
+            raise ValueError(f"Unknown algo {self.algo!r}; choose one of {tuple(ALGOS)}")
+        if self.algo != "qtransformer" and (self.asynchronous or self.lr_schedule is not None):
+            raise ValueError(f"algo={self.algo!r} runs without asynchronous agents and LR schedules")
         get_protocol(self.protocol)
         check_backend(self.backend)
         if self.asynchronous and self.backend != "ray":
@@ -128,7 +139,7 @@ class SaveLatest(BaseCallback):
         return True
 
 
-def save_checkpoint(model: QTransformer, path: Path) -> None:
+def save_checkpoint(model: OffPolicyAlgorithm, path: Path) -> None:
     """The model to ``path`` and its replay buffer's filled rows to ``replay.npz`` beside it.
 
     Each file is written beside its target and then renamed over it, so a run killed mid-write keeps
@@ -229,8 +240,10 @@ def train_run(
         backend=config.backend,
         ray_address=ray_address,
     )
-    algorithm = QTransformer
-    if config.asynchronous:
+    algorithm: type[OffPolicyAlgorithm] = QTransformer
+    if config.algo == "sac":
+        algorithm = SAC
+    elif config.asynchronous:
         from sb3_qtransformer.async_dqt import AsyncQTransformer
 
         algorithm = AsyncQTransformer
@@ -257,7 +270,10 @@ def train_run(
                 print(f"resuming {out} from step {model.num_timesteps} ({held} transitions in the replay buffer)")
         else:
             csv_path.unlink(missing_ok=True)
-            hyperparams = protocol.algo_kwargs(config.agents, config.hyperparams)
+            if config.algo == "sac":
+                hyperparams = {**SAC_KWARGS, **config.hyperparams}
+            else:
+                hyperparams = protocol.algo_kwargs(config.agents, config.hyperparams)
             model = algorithm("MlpPolicy", env, seed=config.seed, device=config.device, **hyperparams)
         evaluation = EvalCSVCallback(
             eval_env,
@@ -298,6 +314,7 @@ def train_run(
     start_x = round(start_step * protocol.x_per_timestep(config.agents))  # where this invocation began, on the x-axis
     summary = {
         "task": config.task,
+        "algo": config.algo,
         "agents": config.agents,
         "protocol": config.protocol,
         "steps": final["step"],
