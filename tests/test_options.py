@@ -28,7 +28,7 @@ def test_basis_head_and_tokens_equal_their_explicit_form():
     model = QTransformer("MlpPolicy", ContextualProduct(), policy_kwargs={"n_bins": 64, "bin_basis": 8, "d_model": 16})
     net = model.q_net
     hidden = th.randn(300, 2, 16)  # many tokens: the folded head
-    explicit = net.advantage_head(net.ln_final(hidden)).unflatten(-1, (2, -1)) @ net.basis
+    explicit = net.q_head_layer(net.ln_final(hidden)).unflatten(-1, (2, -1)) @ net.basis
     assert th.allclose(net.q_head(hidden), explicit, atol=1e-5)
     assert th.allclose(net.q_head(hidden[:3]), explicit[:3], atol=1e-5)  # few tokens: coefficients first
     bins = th.tensor([[5], [63]])
@@ -47,7 +47,6 @@ def test_bin_basis_defaults_and_errors():
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"same_step_target": "ema"}, "online"),
         ({"reward_scale": 0.0}, "reward_scale"),
         ({"policy_kwargs": {"precision": "fp16"}}, "bf16"),
     ],
@@ -57,25 +56,25 @@ def test_bad_options_name_the_choices(kwargs, match):
         QTransformer("MlpPolicy", ContextualProduct(), **{**SMALL, **kwargs})
 
 
-def test_online_same_step_targets_use_the_given_q_values():
+def test_same_step_targets_use_the_given_q_values():
     model = QTransformer("MlpPolicy", ContextualProduct(), **SMALL)
     same_step = th.zeros(1, 2, 2, 16)
     same_step[0, 1, :, 3] = 7.0  # dim 2's best bin is worth 7 under both heads
-    targets = model.compute_targets(
-        th.zeros(1, 1), th.zeros(1, 2, dtype=th.long), th.zeros(1, 1), th.ones(1, 1), th.ones(1, 1), 0.9, same_step
-    )
+    targets = model.compute_targets(same_step, th.zeros(1, 1), th.ones(1, 1), th.ones(1, 1), 0.9)
     assert targets[0, 0].item() == pytest.approx(7.0) and targets[0, 1].item() == pytest.approx(1.0)
 
 
 def test_reward_scale_scales_the_targets():
     def td_target(scale):
+        """The last dimension's targets of one batch, as the loss computes them."""
         model = QTransformer("MlpPolicy", ContextualProduct(), reward_scale=scale, seed=0, **SMALL)
         model.learn(60)
         data = model.replay_buffer.sample(4)
-        bins = th.zeros(4, 2, dtype=th.long)
-        return model.compute_targets(
-            data.observations, bins, data.next_observations, data.rewards * model.reward_scale, data.dones, 0.9
-        )[:, 1]
+        targets = []
+        compute_targets = model.compute_targets
+        model.compute_targets = lambda *args: targets.append(compute_targets(*args)) or targets[-1]
+        model._losses(data)
+        return targets[0][:, 1]
 
     np.random.seed(0)
     one = td_target(1.0)
@@ -151,9 +150,9 @@ def test_bf16_precision_trains_with_fp32_q_values():
     assert th.allclose(model.q_net(th.zeros(4, 1), th.zeros(4, 2, dtype=th.long)), q, rtol=0.05, atol=0.05)
 
 
-def _losses_and_grads(model, batch, alpha=None):
+def _losses_and_grads(model, batch):
     model.policy.optimizer.zero_grad()
-    loss, td_loss, conservative_loss, _, _ = model._batch_losses(batch, alpha)
+    loss, td_loss, conservative_loss, _ = model._batch_losses(batch)
     loss.backward()
     return [loss, td_loss, conservative_loss], [p.grad.clone() for p in model.q_net.parameters()]
 

@@ -30,12 +30,9 @@ def test_bin_centres_are_uniform():
     "policy_kwargs",
     [
         {},
-        {"act_on": "mean"},
-        {"n_layers": 2, "n_q_heads": 1, "dueling": True},
+        {"n_layers": 2, "n_q_heads": 1},
         {"n_q_heads": 5},
-        {"per_dim_heads": True},
-        {"per_dim_heads": True, "bin_basis": None},
-        {"per_dim_heads": "residual"},
+        {"bin_basis": None},
     ],
 )
 def test_incremental_argmax_equals_full_recompute(policy_kwargs):
@@ -55,15 +52,9 @@ def test_incremental_argmax_equals_full_recompute(policy_kwargs):
     with th.no_grad():
         for dim in range(5):
             q = q_net(obs, chosen)[:, dim]  # full forward pass over the whole prefix, (B, H, K)
-            q = q.mean(dim=1) if policy_kwargs.get("act_on") == "mean" else q.amin(dim=1)
-            chosen[:, dim] = q.argmax(dim=1)
+            chosen[:, dim] = q.amin(dim=1).argmax(dim=1)
     assert th.equal(incremental, chosen)
     assert len(th.unique(chosen[:, 1:], dim=0)) > 1  # the second and later dims really vary
-    if "act_on" in policy_kwargs:  # and the other reduction of the twin heads decodes other bins
-        q_net.act_on = "min"
-        assert not th.equal(q_net.greedy_bins(obs), incremental)
-    with pytest.raises(ValueError, match=r"Unknown act_on 'max'; choose one of \('min', 'mean'\)"):
-        QTransformer("MlpPolicy", Env(), policy_kwargs={"n_bins": 32, **policy_kwargs, "act_on": "max"})
 
 
 @pytest.mark.parametrize("n_q_heads", [0, 2.5])
@@ -91,27 +82,14 @@ def test_q_values_depend_only_on_previous_dims():
     assert th.allclose(q_net.first_dim_q_values(obs), q[:, 0], atol=1e-6)
 
 
-@pytest.mark.parametrize(
-    ("dueling", "advantage_scale", "per_dim_heads"),
-    [
-        (False, 1.0, False),
-        (True, 1.0, False),
-        (True, 0.1, False),
-        (False, 1.0, True),
-        (True, 1.0, True),
-        (False, 1.0, "residual"),
-    ],
-)
 @pytest.mark.parametrize("bin_basis", [32, None])
-def test_training_q_values_equal_forward_with_same_gradients(bin_basis, dueling, advantage_scale, per_dim_heads):
+def test_training_q_values_equal_forward_with_same_gradients(bin_basis):
     space = gym.spaces.Box(-1, 1, (4,), np.float32)
 
     class Env(gym.Env):
         observation_space, action_space = gym.spaces.Box(-1, 1, (6,), np.float32), space
 
-    policy_kwargs = {"bin_basis": bin_basis, "dueling": dueling, "advantage_scale": advantage_scale}
-    policy_kwargs["per_dim_heads"] = per_dim_heads
-    policy_kwargs["precision"] = "fp32"
+    policy_kwargs = {"bin_basis": bin_basis, "precision": "fp32"}
     q_net = QTransformer("MlpPolicy", Env(), policy_kwargs=policy_kwargs, seed=1).q_net
     obs, bins = th.randn(16, 6), th.randint(0, 256, (16, 4))
     reference = q_net(obs, bins)  # (B, N, H, K)
@@ -125,64 +103,6 @@ def test_training_q_values_equal_forward_with_same_gradients(bin_basis, dueling,
         assert (grad is None) == (reference_grad is None)
         if grad is not None:
             assert th.allclose(grad, reference_grad, atol=1e-4, rtol=1e-3)
-
-
-@pytest.mark.parametrize("bin_basis", [32, None])
-def test_per_dim_heads_give_each_dimension_its_own_output_layer(bin_basis, tmp_path):
-    space = gym.spaces.Box(-1, 1, (3,), np.float32)
-
-    class Env(gym.Env):
-        observation_space, action_space = gym.spaces.Box(-1, 1, (4,), np.float32), space
-
-    policy_kwargs = {"n_bins": 16, "bin_basis": bin_basis, "per_dim_heads": True, "precision": "fp32"}
-    model = QTransformer("MlpPolicy", Env(), policy_kwargs=policy_kwargs, seed=0)
-    q_net = model.q_net
-    obs, bins = th.randn(8, 4), th.randint(0, 16, (8, 3))
-    with th.no_grad():
-        before = q_net(obs, bins)  # (B, N, H, K)
-        rows = q_net.advantage_head.weight.shape[0] // 3
-        q_net.advantage_head.weight[rows : 2 * rows] += 1.0  # the second dimension's head only
-        after = q_net(obs, bins)
-    assert th.allclose(before[:, [0, 2]], after[:, [0, 2]]) and not th.allclose(before[:, 1], after[:, 1])
-    with th.no_grad():  # a shared head moves every dimension's Q-values
-        shared = QTransformer("MlpPolicy", Env(), policy_kwargs={**policy_kwargs, "per_dim_heads": False}).q_net
-        reference = shared(obs, bins)
-        shared.advantage_head.weight += 1.0
-        assert not th.allclose(shared(obs, bins)[:, [0, 2]], reference[:, [0, 2]])
-    model.save(tmp_path / "m.zip")
-    loaded = QTransformer.load(tmp_path / "m.zip").q_net
-    assert loaded.per_dim_heads and th.equal(loaded.greedy_bins(obs), q_net.greedy_bins(obs))
-    with pytest.raises(ValueError, match=r"per_dim_heads must be True, False or 'residual', got 'yes'"):
-        QTransformer("MlpPolicy", Env(), policy_kwargs={"per_dim_heads": "yes"})
-
-
-@pytest.mark.parametrize("bin_basis", [32, None])
-def test_residual_heads_start_as_the_shared_head_and_correct_one_dimension(bin_basis, tmp_path):
-    space = gym.spaces.Box(-1, 1, (3,), np.float32)
-
-    class Env(gym.Env):
-        observation_space, action_space = gym.spaces.Box(-1, 1, (4,), np.float32), space
-
-    policy_kwargs = {"n_bins": 16, "bin_basis": bin_basis, "precision": "fp32"}
-    shared = QTransformer("MlpPolicy", Env(), policy_kwargs=policy_kwargs, seed=0).q_net
-    model = QTransformer("MlpPolicy", Env(), policy_kwargs={**policy_kwargs, "per_dim_heads": "residual"}, seed=0)
-    q_net = model.q_net
-    obs, bins = th.randn(8, 4), th.randint(0, 16, (8, 3))
-    with th.no_grad():
-        before = q_net(obs, bins)  # (B, N, H, K)
-        assert th.allclose(before, shared(obs, bins), atol=1e-6)  # the corrections start at zero
-        rows = q_net.head_correction.weight.shape[0] // 3
-        q_net.head_correction.weight[rows : 2 * rows] += 1.0  # the second dimension's correction only
-        after = q_net(obs, bins)
-    assert th.allclose(before[:, [0, 2]], after[:, [0, 2]]) and not th.allclose(before[:, 1], after[:, 1])
-    # the shared head gets every dimension's gradient, a correction only its own dimension's
-    q_net(obs, bins)[:, 0].sum().backward()
-    correction_grad = q_net.head_correction.weight.grad.unflatten(0, (3, -1))
-    assert correction_grad[0].abs().sum() > 0 and correction_grad[1:].abs().sum() == 0
-    assert th.allclose(q_net.advantage_head.weight.grad, correction_grad[0])
-    model.save(tmp_path / "m.zip")
-    loaded = QTransformer.load(tmp_path / "m.zip").q_net
-    assert loaded.per_dim_heads == "residual" and th.equal(loaded.greedy_bins(obs), q_net.greedy_bins(obs))
 
 
 class _SmallEnv(gym.Env):

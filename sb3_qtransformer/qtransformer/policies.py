@@ -21,7 +21,6 @@ from sb3_qtransformer.qtransformer.dropout import mask_dropout
 from sb3_qtransformer.qtransformer.precision import BF16_MIN_DECODE_BATCH, autocast, check_precision, uses_bf16
 
 KVCache = list[tuple[th.Tensor, th.Tensor]]
-ACT_ON = ("min", "mean")  # how the greedy decode combines twin Q-heads
 # compile_decode="auto": eager decodes of one batch size before it is compiled. On the 2-core CPU here the
 # compile takes 9 s (30 s with a cold inductor cache) and saves 0.5-0.7 ms per decode at batch 1, so it
 # pays back 15k-60k decodes later: runs of 20k steps or fewer never compile.
@@ -62,7 +61,7 @@ def batch_size(obs: PyTorchObs) -> int:
 
 
 def true_false_or(name: str, value: bool | str, word: str) -> bool | str:
-    """An option that is True, False or one ``word`` (``compile_decode="auto"``, ``per_dim_heads="residual"``)."""
+    """An option that is True, False or one ``word`` (``compile_decode="auto"``)."""
     if isinstance(value, str) and value == word:
         return word
     if isinstance(value, (bool, np.bool_)):
@@ -174,9 +173,6 @@ class QTransformerNetwork(BasePolicy):
     :param dropout: dropout in attention and MLP
     :param state_net_arch: hidden sizes of the MLP from features to the state token
     :param n_q_heads: Q-heads on the shared body: 1, 2 (twin heads) or more (an ensemble); their minimum is used
-    :param dueling: dueling head, ``Q = V + A - mean(A)`` per dimension
-    :param advantage_scale: dueling only: ``Q = V + c (A - mean(A))``; c < 1 makes the part of Q that
-        ranks the bins move c times slower than V under Adam (small action gaps, as in short time steps)
     :param bin_basis: ``None``: one output and one input embedding per bin (Q-Transformer); M: M smooth
         basis functions per dimension, interpolated across the bins (``rbf_basis``) for both the Q-values
         and the action tokens, so neighbouring bins share what they learn
@@ -184,13 +180,6 @@ class QTransformerNetwork(BasePolicy):
     :param compile_decode: ``torch.compile`` the greedy decode (one graph for all dimensions; eager if
         compiling fails): ``True``: on the first call for each batch size; ``"auto"``: once a batch size has
         been decoded ``COMPILE_DECODE_AFTER`` times eagerly, so only long runs pay the compile; ``False``: never
-    :param act_on: twin heads only: the greedy decode's argmax is over their "min" (the targets' value)
-        or their "mean" (the seed code's: half the variance of one head's fitting error)
-    :param per_dim_heads: one Q-head (output layer) per action dimension instead of one shared by all
-        positions: the small default body's outputs at the N positions are nearly parallel (cosine 0.99
-        on trained door-unlock models), so a shared head gives every dimension almost the same Q-curve.
-        ``"residual"``: the shared head plus a per-dimension correction ``W_i = W + dW_i``, ``dW_i = 0``
-        at the start, so that what all dimensions share is learnt once
     :param normalize_images: as in SB3
     """
 
@@ -210,21 +199,14 @@ class QTransformerNetwork(BasePolicy):
         dropout: float = 0.0,
         state_net_arch: list[int] | None = None,
         n_q_heads: int = 2,
-        dueling: bool = False,
-        advantage_scale: float = 1.0,
         bin_basis: int | None = 32,
         precision: str = "auto",
         compile_decode: bool | str = "auto",
-        act_on: str = "min",
-        per_dim_heads: bool | str = False,
         normalize_images: bool = True,
     ):
         super().__init__(
             observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
         )
-        if act_on not in ACT_ON:
-            raise ValueError(f"Unknown act_on {act_on!r}; choose one of {ACT_ON}")
-        self.act_on = act_on
         self.precision = check_precision(precision)
         self.compile_decode = true_false_or("compile_decode", compile_decode, "auto")
         self._compiled_decode: Any = None
@@ -232,8 +214,6 @@ class QTransformerNetwork(BasePolicy):
         self.n_dims = int(np.prod(action_space.shape))
         self.n_bins = n_bins
         self.n_q_heads = n_q_heads
-        self.dueling = dueling
-        self.advantage_scale = float(advantage_scale)
         self.bin_basis = bin_basis if bin_basis is not None and bin_basis < n_bins else None
         state_net_arch = [256] if state_net_arch is None else state_net_arch
 
@@ -245,15 +225,7 @@ class QTransformerNetwork(BasePolicy):
         self.blocks = nn.ModuleList([TransformerBlock(d_model, n_heads, ff_mult, dropout) for _ in range(n_layers)])
         self.ln_final = nn.LayerNorm(d_model)
         n_outputs = n_bins if self.bin_basis is None else self.bin_basis
-        self.per_dim_heads = true_false_or("per_dim_heads", per_dim_heads, "residual")
-        own_heads = self.per_dim_heads is True
-        self.advantage_head = nn.Linear(d_model, (self.n_dims if own_heads else 1) * n_q_heads * n_outputs)
-        self.head_correction = None  # "residual": dW_i, dimension i's correction to the shared head
-        if self.per_dim_heads == "residual":
-            self.head_correction = nn.Linear(d_model, self.n_dims * n_q_heads * n_outputs)
-            nn.init.zeros_(self.head_correction.weight)
-            nn.init.zeros_(self.head_correction.bias)
-        self.value_head = nn.Linear(d_model, n_q_heads) if dueling else None
+        self.q_head_layer = nn.Linear(d_model, n_q_heads * n_outputs)
         if self.bin_basis is not None:
             self.register_buffer("basis", rbf_basis(n_bins, self.bin_basis).T.contiguous(), persistent=False)  # (M, K)
 
@@ -281,41 +253,13 @@ class QTransformerNetwork(BasePolicy):
         """Whether the transformer body runs under bf16 autocast (the Q-head never does)."""
         return uses_bf16(self.precision, self.position_embedding.device, self.position_embedding.shape[1])
 
-    def head_weights(self, first_dim: int, n_tokens: int) -> tuple[th.Tensor, th.Tensor]:
-        """The advantage head for positions ``first_dim..first_dim+T-1``: weight (O, D) and bias (O,) when
-        shared, (T, O, D) and (T, O) with ``per_dim_heads``."""
-        weight, bias = self.advantage_head.weight, self.advantage_head.bias
-        if self.per_dim_heads is False:
-            return weight, bias
-        positions = slice(first_dim, first_dim + n_tokens)
-        if self.head_correction is None:
-            return weight.unflatten(0, (self.n_dims, -1))[positions], bias.unflatten(0, (self.n_dims, -1))[positions]
-        correction = self.head_correction  # "residual": W + dW_i, b + db_i
-        return (
-            weight + correction.weight.unflatten(0, (self.n_dims, -1))[positions],
-            bias + correction.bias.unflatten(0, (self.n_dims, -1))[positions],
-        )
-
-    @staticmethod
-    def apply_head(hidden: th.Tensor, weight: th.Tensor, bias: th.Tensor) -> th.Tensor:
-        """(B, T, D) -> (B, T, O) through a shared (O, D) or a per-position (T, O, D) head."""
-        if weight.dim() == 2:
-            return F.linear(hidden, weight, bias)
-        return th.einsum("btd,tod->bto", hidden, weight) + bias
-
-    def q_head(self, hidden: th.Tensor, first_dim: int = 0) -> th.Tensor:
-        """(B, T, D) at the positions of dimensions ``first_dim..`` -> Q-values (B, T, H, K), in fp32."""
-        hidden = self.ln_final(hidden.float())
-        weight, bias = self.head_weights(first_dim, hidden.shape[1])
-        if self.bin_basis is not None:  # M coefficients per head, then the basis: fewer FLOPs than a K-wide head
-            coefficients = self.apply_head(hidden, weight, bias).unflatten(-1, (self.n_q_heads, -1))  # (B, T, H, M)
-            advantages = coefficients @ self.basis  # (B, T, H, K)
-        else:
-            advantages = self.apply_head(hidden, weight, bias).unflatten(-1, (self.n_q_heads, self.n_bins))
-        if self.value_head is None:
-            return advantages
-        values = self.value_head(hidden).unsqueeze(-1)  # (B, T, H, 1)
-        return values + self.advantage_scale * (advantages - advantages.mean(dim=-1, keepdim=True))
+    def q_head(self, hidden: th.Tensor) -> th.Tensor:
+        """(B, T, D) -> Q-values (B, T, H, K), in fp32."""
+        out = self.q_head_layer(self.ln_final(hidden.float()))
+        if self.bin_basis is None:
+            return out.unflatten(-1, (self.n_q_heads, self.n_bins))
+        # M coefficients per head, then the basis: fewer FLOPs than a K-wide head
+        return out.unflatten(-1, (self.n_q_heads, -1)) @ self.basis  # (B, T, H, K)
 
     def _run_blocks(self, x: th.Tensor, kv_caches: KVCache | None = None) -> tuple[th.Tensor, KVCache]:
         new_caches = []
@@ -355,18 +299,11 @@ class QTransformerNetwork(BasePolicy):
             index = action_bins[:, :, None, None].expand(-1, -1, self.n_q_heads, 1)
             return q_values.gather(dim=3, index=index).squeeze(3), q_values
         hidden = self.ln_final(self._teacher_forced_hidden(obs, action_bins).float())  # (B, N, D)
-        coefficients = self.apply_head(hidden, *self.head_weights(0, self.n_dims))  # (B, N, H * M)
-        coefficients = coefficients.unflatten(-1, (self.n_q_heads, -1))  # (B, N, H, M)
-        basis = self.basis  # (M, K); dueling: Q = V + A - mean(A) = V + c . (basis - its mean over bins)
-        values = None if self.value_head is None else self.value_head(hidden)  # (B, N, H)
-        if values is not None:
-            basis = self.advantage_scale * (basis - basis.mean(dim=1, keepdim=True))
-        q_taken = (coefficients * basis.T[action_bins].unsqueeze(2)).sum(dim=-1)  # (B, N, H)
+        coefficients = self.q_head_layer(hidden).unflatten(-1, (self.n_q_heads, -1))  # (B, N, H, M)
+        q_taken = (coefficients * self.basis.T[action_bins].unsqueeze(2)).sum(dim=-1)  # (B, N, H)
         with th.no_grad():
-            q_values = coefficients @ basis  # (B, N, H, K)
-            if values is not None:
-                q_values += values.unsqueeze(-1)
-        return (q_taken if values is None else q_taken + values), q_values
+            q_values = coefficients @ self.basis  # (B, N, H, K)
+        return q_taken, q_values
 
     def first_dim_q_values(self, obs: PyTorchObs) -> th.Tensor:
         """Q-values of dimension 1 only, (B, H, K): position 0 sees only the state token."""
@@ -374,17 +311,15 @@ class QTransformerNetwork(BasePolicy):
             hidden, _ = self._run_blocks(self.state_token(obs))
         return self.q_head(hidden)[:, 0]
 
-    def greedy_bins(self, obs: PyTorchObs, temperature: float | None = None) -> th.Tensor:
-        """Autoregressive argmax (eq. 1), one dimension at a time with a KV cache.
+    def greedy_bins(self, obs: PyTorchObs) -> th.Tensor:
+        """Autoregressive argmax (eq. 1) over the twin heads' minimum, one dimension at a time with a KV cache.
 
-        :param temperature: ``None``: greedy. A float alpha: sample each dimension from
-            ``softmax(Q / alpha)`` given the bins sampled before it (soft Q-learning's policy)
         :return: bins (B, N)
         """
         with th.inference_mode():
-            if temperature is None and self._compiled_now(batch_size(obs)):
+            if self._compiled_now(batch_size(obs)):
                 return self._decode_compiled(obs)
-            return self._greedy_bins(obs, temperature)
+            return self._greedy_bins(obs)
 
     def _compiled_now(self, batch: int) -> bool:
         """Whether this greedy decode runs compiled (``compile_decode``); counts eager ones under "auto"."""
@@ -407,7 +342,7 @@ class QTransformerNetwork(BasePolicy):
             self.compile_decode = False
             return self._greedy_bins(obs)
 
-    def _greedy_bins(self, obs: PyTorchObs, temperature: float | None = None) -> th.Tensor:
+    def _greedy_bins(self, obs: PyTorchObs) -> th.Tensor:
         # one-token steps: casts cost more than they save, so small batches decode in fp32
         bf16 = batch_size(obs) >= BF16_MIN_DECODE_BATCH and self.bf16()
         device = self.position_embedding.device
@@ -418,11 +353,7 @@ class QTransformerNetwork(BasePolicy):
         for dim in range(self.n_dims):
             with autocast(bf16, device):
                 hidden, kv_caches = self._run_blocks(tokens, kv_caches)
-            q_heads = self.q_head(hidden, first_dim=dim)[:, 0]  # (B, H, K)
-            q_values = q_heads.amin(dim=1) if self.act_on == "min" else q_heads.mean(dim=1)  # (B, K)
-            if temperature is not None:  # Gumbel-max: argmax(Q + alpha * Gumbel noise) ~ softmax(Q / alpha)
-                q_values = q_values - temperature * th.empty_like(q_values).exponential_().log()
-            best = q_values.argmax(dim=1)  # (B,)
+            best = self.q_head(hidden)[:, 0].amin(dim=1).argmax(dim=1)  # (B,): argmax over bins of min over heads
             chosen.append(best)
             if dim < self.n_dims - 1:
                 tokens = self.action_tokens(best[:, None], dim)  # (B, 1, D)
@@ -431,22 +362,14 @@ class QTransformerNetwork(BasePolicy):
     def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
         return bins_to_actions(self.greedy_bins(observation), self.n_bins)
 
-    def sample_actions(self, observation: PyTorchObs, temperature: float) -> th.Tensor:
-        """Actions in [-1, 1] sampled dimension by dimension from ``softmax(Q / temperature)``."""
-        return bins_to_actions(self.greedy_bins(observation, temperature), self.n_bins)
-
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.update(
             n_bins=self.n_bins,
             n_q_heads=self.n_q_heads,
-            dueling=self.dueling,
-            advantage_scale=self.advantage_scale,
             bin_basis=self.bin_basis,
             precision=self.precision,
             compile_decode=self.compile_decode,
-            act_on=self.act_on,
-            per_dim_heads=self.per_dim_heads,
         )
         return data
 
@@ -467,9 +390,6 @@ class QTransformerPolicy(BasePolicy):
     :param dropout: dropout rate
     :param state_net_arch: hidden sizes of the state-token MLP
     :param n_q_heads: Q-heads on the shared body, their minimum used: 1, 2 (twin heads, default) or more
-    :param dueling: use a dueling head
-    :param advantage_scale: dueling only: ``Q = V + c (A - mean(A))``, c > 0 (below 1 the bins' ranking
-        learns slower than V)
     :param bin_basis: ``None`` (a Q-value per bin) or the number of smooth basis functions per dimension
     :param precision: "auto" (bf16 autocast for the transformer where the hardware runs it fast: AMX or
         AVX512-BF16 CPUs, CUDA GPUs with bf16), "bf16", or "fp32" (off)
@@ -477,9 +397,6 @@ class QTransformerPolicy(BasePolicy):
         on CPU once compiled (1.6x SAC's latency, see docs/benchmarks.md), after a compile of 7-17 s per batch
         size. ``"auto"`` (default): compile a batch size after ``COMPILE_DECODE_AFTER`` eager decodes of it;
         ``True``: at once; ``False``: never
-    :param act_on: "min" or "mean" of the twin Q-heads for the greedy argmax (targets always use the min)
-    :param per_dim_heads: one output layer per action dimension instead of one shared by all positions
-        (``True``), or the shared one plus a per-dimension correction that starts at zero (``"residual"``)
     :param features_extractor_class: SB3 features extractor class
     :param features_extractor_kwargs: its keyword arguments
     :param normalize_images: as in SB3
@@ -489,7 +406,6 @@ class QTransformerPolicy(BasePolicy):
 
     q_net: QTransformerNetwork
     q_net_target: QTransformerNetwork
-    sampling_temperature: float | None = None  # set by the algorithm for ``backup="soft"``
 
     def __init__(
         self,
@@ -504,13 +420,9 @@ class QTransformerPolicy(BasePolicy):
         dropout: float = 0.0,
         state_net_arch: list[int] | None = None,
         n_q_heads: int = 2,
-        dueling: bool = False,
-        advantage_scale: float = 1.0,
         bin_basis: int | None = 32,
         precision: str = "auto",
         compile_decode: bool | str = "auto",
-        act_on: str = "min",
-        per_dim_heads: bool | str = False,
         features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
         features_extractor_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
@@ -521,11 +433,8 @@ class QTransformerPolicy(BasePolicy):
             raise ValueError(f"n_bins must be an integer >= 2, got {n_bins!r}")
         if bin_basis is not None and (int(bin_basis) != bin_basis or bin_basis < 2):
             raise ValueError(f"bin_basis must be None or an integer >= 2, got {bin_basis!r}")
-        if not advantage_scale > 0:
-            raise ValueError(f"advantage_scale must be > 0, got {advantage_scale!r}")
         if not isinstance(n_q_heads, (int, np.integer)) or n_q_heads < 1:
             raise ValueError(f"n_q_heads must be an integer >= 1 (2: twin Q-heads), got {n_q_heads!r}")
-        per_dim_heads = true_false_or("per_dim_heads", per_dim_heads, "residual")
         super().__init__(
             observation_space,
             action_space,
@@ -548,13 +457,9 @@ class QTransformerPolicy(BasePolicy):
             "dropout": dropout,
             "state_net_arch": state_net_arch,
             "n_q_heads": n_q_heads,
-            "dueling": dueling,
-            "advantage_scale": advantage_scale,
             "bin_basis": bin_basis,
             "precision": check_precision(precision),
             "compile_decode": true_false_or("compile_decode", compile_decode, "auto"),
-            "act_on": act_on,
-            "per_dim_heads": per_dim_heads,
             "normalize_images": normalize_images,
         }
         self._build(lr_schedule)
@@ -576,10 +481,8 @@ class QTransformerPolicy(BasePolicy):
         return self._predict(obs, deterministic=deterministic)
 
     def _predict(self, obs: PyTorchObs, deterministic: bool = True) -> th.Tensor:
-        """Greedy actions, or with ``sampling_temperature`` set and ``deterministic=False`` sampled ones."""
-        if deterministic or self.sampling_temperature is None:
-            return self.q_net._predict(obs, deterministic=True)
-        return self.q_net.sample_actions(obs, self.sampling_temperature)
+        """Greedy actions (exploration is the algorithm's, in ``QTransformer.predict``)."""
+        return self.q_net._predict(obs, deterministic=True)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
