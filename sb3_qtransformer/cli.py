@@ -9,16 +9,9 @@ from pathlib import Path
 
 import yaml
 
+from sb3_qtransformer.extras import missing_extra_message
 from sb3_qtransformer.protocols import PROTOCOLS
 from sb3_qtransformer.schedules import SCHEDULES
-
-# (timesteps, eval_freq): SB3 timesteps for "default", raw env steps of one agent for the other protocols
-DEFAULT_BUDGETS = {
-    "default": (20_000, 5_000),
-    "paper": (200_000, 10_000),
-    "paper-small": (200_000, 10_000),
-    "repeat2": (200_000, 10_000),
-}
 
 
 def parse_hyperparams(pairs: list[str]) -> dict:
@@ -104,13 +97,12 @@ def add_train_parser(sub) -> None:
 def cmd_train(args: argparse.Namespace) -> int:
     import torch as th
 
-    from sb3_qtransformer.run import RunConfig, summary_line, train_run
+    from sb3_qtransformer.training import RunConfig, summary_line, train_run
 
     if args.threads is not None:
         th.set_num_threads(args.threads)
 
     try:
-        timesteps, eval_freq = DEFAULT_BUDGETS[args.protocol]
         config = RunConfig(
             task=args.task,
             protocol=args.protocol,
@@ -123,9 +115,9 @@ def cmd_train(args: argparse.Namespace) -> int:
             noise_std=args.noise_std,
             robust=args.robust,
             debias=args.debias,
-            timesteps=args.timesteps or timesteps,
+            timesteps=args.timesteps,
             seed=args.seed,
-            eval_freq=args.eval_freq or eval_freq,
+            eval_freq=args.eval_freq,
             eval_episodes=args.eval_episodes,
             device=args.device,
             hyperparams=parse_hyperparams(args.hyperparams),
@@ -243,7 +235,28 @@ COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "study": cmd_study}
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return COMMANDS[args.command](args)
+    try:
+        return COMMANDS[args.command](args)
+    except ModuleNotFoundError as error:
+        message = missing_extra_message(error)
+        if message is None:
+            raise
+        print(f"sb3-qtransformer {args.command}: {message}", file=sys.stderr)
+        return 2
+
+
+def zoo_main() -> int:
+    """``sb3-qtransformer-zoo``: rl-zoo3's ``train`` with QTransformer registered (the ``zoo`` extra)."""
+    try:
+        from sb3_qtransformer.zoo import main as zoo
+    except ModuleNotFoundError as error:
+        message = missing_extra_message(error)
+        if message is None:
+            raise
+        print(f"sb3-qtransformer-zoo: {message}", file=sys.stderr)
+        return 2
+    zoo()
+    return 0
 
 
 if __name__ == "__main__":

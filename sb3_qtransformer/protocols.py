@@ -36,6 +36,8 @@ class Protocol:
     """One protocol. Env fields go to ``make_metaworld_env``; the rest become ``QTransformer`` kwargs.
 
     :param name: protocol name
+    :param timesteps: default budget of a run, counted the protocol's way (``per_agent_budget``)
+    :param eval_freq: default evaluation period, counted the same way
     :param max_episode_steps: raw env steps per episode (``None``: MetaWorld's 500)
     :param action_repeat: raw env steps per decision (reward summed)
     :param success: ``"any"`` (an episode succeeds if any step does) or ``"last"`` (its last step's)
@@ -50,6 +52,8 @@ class Protocol:
     """
 
     name: str
+    timesteps: int = 200_000
+    eval_freq: int = 10_000
     max_episode_steps: int | None = None
     action_repeat: int = 1
     success: str = "any"
@@ -161,7 +165,7 @@ REPEAT2 = Protocol(
 )
 
 PROTOCOLS: dict[str, Protocol] = {
-    "default": Protocol("default"),
+    "default": Protocol("default", timesteps=20_000, eval_freq=5_000),
     "paper": PAPER,
     "paper-small": PAPER_SMALL,
     "repeat2": REPEAT2,

@@ -5,7 +5,8 @@
 point, and these dicts are shared objects), and swaps in an ``ExperimentManager`` that mends what
 users trip on:
 
-- hyperparameters default to this project's ``hyperparams/qtransformer.yml``;
+- hyperparameters default to the package's ``hyperparams/qtransformer.yml``, and ``-conf NAME`` also finds a
+  file of that folder by name (``-conf qtransformer_paper.yml``);
 - a ``protocol:`` key (a name in ``PROTOCOLS``, see ``sb3_qtransformer.protocols``) sets up the env,
   counts ``n_timesteps`` the protocol's way and adds its hyperparameters under the YAML's;
 - ``env_kwargs`` from the YAML reach the eval env too (rl-zoo3 passes them only when given on the
@@ -33,11 +34,13 @@ from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
 from stable_baselines3.common.callbacks import EvalCallback
 
 import sb3_qtransformer.envs  # noqa: F401  (registers the MetaWorld/<task> ids)
+from sb3_qtransformer.arguments import check_algorithm_kwargs
 from sb3_qtransformer.protocols import get_protocol
 from sb3_qtransformer.qtransformer import QTransformer
 
 ALGO = "qtransformer"
-HYPERPARAMS_FILE = Path(__file__).resolve().parent.parent / "hyperparams" / f"{ALGO}.yml"
+HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"  # package data
+HYPERPARAMS_FILE = HYPERPARAMS_DIR / f"{ALGO}.yml"
 REWARD_TIE_BREAK = 1e-7  # success rate first; a MetaWorld return (< 5,000) moves the objective < 5e-4
 
 
@@ -57,7 +60,6 @@ def sample_qtransformer_params(
     trial.suggest_float("one_minus_gamma", 1e-3, 0.05, log=True)
     trial.suggest_float("tau", 1e-3, 0.05, log=True)
     trial.suggest_float("eta", 1e-3, 1.0, log=True)
-    trial.suggest_categorical("regularizer", ["cql", "min_value"])
     trial.suggest_categorical("td_loss", ["mse", "huber"])
     trial.suggest_float("exploration_fraction", 0.02, 0.3)
     trial.suggest_float("exploration_final_eps", 0.01, 0.2, log=True)
@@ -108,15 +110,22 @@ class QTExperimentManager(ExperimentManager):
 
     def __init__(self, *args: Any, **kwargs: Any):
         algo = kwargs.get("algo", args[1] if len(args) > 1 else None)
-        if algo == ALGO and not kwargs.get("config"):
+        config = kwargs.get("config")
+        if algo == ALGO and not config:
             kwargs["config"] = str(HYPERPARAMS_FILE)
+        elif config and not Path(config).exists() and (HYPERPARAMS_DIR / config).is_file():
+            kwargs["config"] = str(HYPERPARAMS_DIR / config)
         super().__init__(*args, **kwargs)
         if importlib.util.find_spec("plotly") is None:
             self.no_optim_plots = True
 
     def _preprocess_hyperparams(self, hyperparams: dict[str, Any]):
         protocol = get_protocol(hyperparams.pop("protocol", "default"))
+        hyperparams.setdefault("n_timesteps", protocol.timesteps)  # the protocol's default budget
         algo_kwargs, *rest = super()._preprocess_hyperparams(hyperparams)
+        if self.algo == ALGO:  # an unknown key fails here, before the zoo writes its run folder
+            given = {key: value for key, value in algo_kwargs.items() if key != "policy"}
+            check_algorithm_kwargs(QTransformer, given, "hyperparameter (YAML or -params)")
         # the protocol's env, budget (n_timesteps counted its way) and per-agent hyperparameters
         if protocol.name != "default":
             self.env_kwargs = {**protocol.env_kwargs(), **self.env_kwargs}
@@ -145,3 +154,15 @@ def register() -> None:
     HYPERPARAMS_CONVERTER[ALGO] = convert_qtransformer_params
     rl_zoo3.exp_manager.TrialEvalCallback = SuccessTrialEvalCallback
     rl_zoo3.train.ExperimentManager = QTExperimentManager
+
+
+def main() -> None:
+    """rl-zoo3's ``train`` with QTransformer registered (``sb3-qtransformer-zoo``): every zoo flag works as for a
+    built-in algorithm, e.g. ``sb3-qtransformer-zoo --algo qtransformer --env MetaWorld/door-unlock-v3
+    --gym-packages sb3_qtransformer.envs -n 2000``."""
+    register()
+    rl_zoo3.train.train()
+
+
+if __name__ == "__main__":
+    main()

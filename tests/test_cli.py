@@ -11,7 +11,7 @@ from sb3_qtransformer import QTransformer
 from sb3_qtransformer.cli import main
 from sb3_qtransformer.envs import make_agents
 from sb3_qtransformer.protocols import get_protocol
-from sb3_qtransformer.run import save_checkpoint
+from sb3_qtransformer.training import save_checkpoint
 from tests.conftest import SMALL_POLICY
 
 TINY = [

@@ -6,13 +6,13 @@ import pytest
 import torch as th
 
 from sb3_qtransformer import QTransformer
+from sb3_qtransformer.qtransformer.bins import rbf_basis
 from sb3_qtransformer.qtransformer.buffers import (
     MCReturnNStepReplayBuffer,
     MCReturnReplayBuffer,
     load_replay,
     save_replay,
 )
-from sb3_qtransformer.qtransformer.policies import rbf_basis
 from sb3_qtransformer.qtransformer.precision import bf16_supported, uses_bf16
 from tests.conftest import SMALL, SMALL_POLICY, ContextualProduct
 

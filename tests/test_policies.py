@@ -7,7 +7,7 @@ import torch as th
 
 from sb3_qtransformer import QTransformer
 from sb3_qtransformer.qtransformer import attention, dropout
-from sb3_qtransformer.qtransformer.policies import actions_to_bins, bins_to_actions
+from sb3_qtransformer.qtransformer.bins import actions_to_bins, bins_to_actions
 from sb3_qtransformer.qtransformer.precision import BF16_MIN_DECODE_BATCH
 
 

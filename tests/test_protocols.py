@@ -10,7 +10,7 @@ import pytest
 from sb3_qtransformer import QTransformer
 from sb3_qtransformer.envs import make_agents
 from sb3_qtransformer.protocols import PROTOCOLS, get_protocol
-from sb3_qtransformer.run import RunConfig, train_run
+from sb3_qtransformer.training import RunConfig, train_run
 from sb3_qtransformer.wrappers import EpisodeSuccess
 from tests.conftest import SMALL_POLICY, ConstantReward
 

@@ -7,7 +7,7 @@ import torch as th
 from stable_baselines3.common.logger import configure
 
 from sb3_qtransformer import QTransformer
-from sb3_qtransformer.qtransformer.policies import actions_to_bins
+from sb3_qtransformer.qtransformer.bins import actions_to_bins
 from tests.conftest import SMALL, ContextualProduct
 
 
@@ -296,24 +296,6 @@ def test_action_repeat_stores_the_original_obs_and_rewards_under_vec_normalize()
     assert buffer.observations[:n, 0, 0].tolist() == [0, 2, 4]
     assert buffer.next_observations[:n, 0, 0].tolist() == [2, 4, 5]
     assert buffer.rewards[:n, 0].tolist() == [3, 7, 5]
-
-
-def test_a_model_saved_before_action_repeat_loads_with_repeat_1(tmp_path):
-    import json
-    import zipfile
-
-    model = make_model()
-    model.save(tmp_path / "new.zip")
-    assert QTransformer.load(tmp_path / "new.zip").action_repeat == 2
-    with zipfile.ZipFile(tmp_path / "new.zip") as new, zipfile.ZipFile(tmp_path / "old.zip", "w") as old:
-        for item in new.infolist():
-            content = new.read(item.filename)
-            if item.filename == "data":
-                data = json.loads(content)
-                del data["action_repeat"]
-                content = json.dumps(data).encode()
-            old.writestr(item, content)
-    assert QTransformer.load(tmp_path / "old.zip").action_repeat == 1
 
 
 def test_gradient_clipping_bounds_the_step_of_the_online_network():

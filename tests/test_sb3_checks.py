@@ -19,15 +19,19 @@ ALGOS = [QTransformer]
 @pytest.mark.parametrize("env_id", ["Pendulum-v1", "MountainCarContinuous-v0"])
 def test_run(model_class, env_id):
     model = model_class("MlpPolicy", env_id, **SMALL, seed=0)
+    before = [p.detach().clone() for p in model.q_net.parameters()]
     model.learn(200)
-    assert model.num_timesteps >= 200
+    assert model.num_timesteps >= 200 and model._n_updates > 0
+    assert any(not th.equal(b, p) for b, p in zip(before, model.q_net.parameters(), strict=True))  # it learned
 
 
-@pytest.mark.parametrize("train_freq", [4, (4, "step"), (1, "episode")])
-def test_train_freq(train_freq):
-    model = QTransformer("MlpPolicy", "Pendulum-v1", train_freq=train_freq, gradient_steps=-1, **SMALL)
+@pytest.mark.parametrize(("train_freq", "per_rollout"), [(4, 4), ((4, "step"), 4), ((1, "episode"), 200)])
+def test_train_freq(train_freq, per_rollout):
+    """gradient_steps=-1: after each rollout past learning_starts, one update per env step it collected."""
+    model = QTransformer("MlpPolicy", "Pendulum-v1", train_freq=train_freq, gradient_steps=-1, action_repeat=1, **SMALL)
     model.learn(250)
-    assert model._n_updates > 0
+    assert model._n_updates > 0 and model._n_updates % per_rollout == 0  # Pendulum's episodes: 200 steps
+    assert model._n_updates <= model.num_timesteps - SMALL["learning_starts"] + per_rollout
 
 
 @pytest.mark.parametrize("train_freq", [(1, "epoch"), "4", [4, "step"]])
@@ -52,9 +56,12 @@ def test_multi_env_n_updates(gradient_steps):
 def test_n_steps_uses_n_step_buffer():
     from stable_baselines3.common.buffers import NStepReplayBuffer
 
-    model = QTransformer("MlpPolicy", "Pendulum-v1", n_steps=3, **SMALL)
+    model = QTransformer("MlpPolicy", "Pendulum-v1", n_steps=3, action_repeat=1, gamma=0.9, **SMALL)
     assert isinstance(model.replay_buffer, NStepReplayBuffer)
     model.learn(120)
+    discounts = model.replay_buffer.sample(64).discounts.flatten()  # gamma**3; gamma or gamma**2 where cut short
+    assert all(any(abs(d - 0.9**k) < 1e-5 for k in (1, 2, 3)) for d in discounts.tolist())
+    assert (discounts - 0.9**3).abs().lt(1e-5).float().mean() > 0.9  # only the newest 2 of 120 rows are cut
 
 
 def params_of(model):
@@ -168,9 +175,15 @@ def test_train_eval_mode():
 
 def test_tensorboard(tmp_path):
     pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
     model = QTransformer("MlpPolicy", "Pendulum-v1", **SMALL, tensorboard_log=str(tmp_path))
-    model.learn(100)
-    assert any(tmp_path.iterdir())
+    model.learn(200, log_interval=1)
+    (run,) = tmp_path.iterdir()
+    assert run.name == "QTransformer_1"
+    events = EventAccumulator(str(run))
+    events.Reload()
+    assert {"train/loss", "train/td_loss", "train/q_mean", "rollout/exploration_rate"} <= set(events.Tags()["scalars"])
 
 
 def test_dummy_vec_env_of_metaworld():

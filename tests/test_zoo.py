@@ -12,6 +12,7 @@ import yaml
 from rl_zoo3.utils import get_callback_list, get_wrapper_class
 
 from sb3_qtransformer import QTransformer
+from sb3_qtransformer.arguments import check_algorithm_kwargs
 from sb3_qtransformer.zoo import (
     HYPERPARAMS_FILE,
     QTExperimentManager,
@@ -26,7 +27,7 @@ ZOO_ONLY_KEYS = ("n_timesteps", "n_envs", "policy", "callback", "env_wrapper", "
 
 
 def zoo(*args: str, cwd=None) -> subprocess.CompletedProcess:
-    command = [sys.executable, "-m", "sb3_qtransformer.train", "--algo", "qtransformer", *args]
+    command = [sys.executable, "-m", "sb3_qtransformer.zoo", "--algo", "qtransformer", *args]
     result = subprocess.run(command, capture_output=True, text=True, cwd=cwd, timeout=600)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     return result
@@ -62,7 +63,7 @@ def test_zoo_optimize_writes_trials_to_sqlite(tmp_path):
 
 
 def test_journal_storage_shared_by_two_workers(tmp_path):
-    args = [sys.executable, "-m", "sb3_qtransformer.train", "--algo", "qtransformer", "--env", "Pendulum-v1",
+    args = [sys.executable, "-m", "sb3_qtransformer.zoo", "--algo", "qtransformer", "--env", "Pendulum-v1",
             "-n", "300", "-f", "logs", "-optimize", "--n-trials", "1", "--storage", str(tmp_path / "journal.log"),
             "--study-name", "shared", "--n-evaluations", "1", "--eval-episodes", "1", "--n-startup-trials", "5",
             *TINY]  # fmt: skip
@@ -97,7 +98,7 @@ def test_failed_trial_is_recorded_and_study_goes_on(tmp_path, monkeypatch):
             "--n-trials", "2", "--storage", "sqlite:///crash.db", "--study-name", "c", "--n-evaluations", "1",
             "--eval-episodes", "1", "--n-startup-trials", "5", "-conf", str(HYPERPARAMS_FILE), *TINY]  # fmt: skip
     monkeypatch.setattr(sys, "argv", argv)
-    from sb3_qtransformer.train import main
+    from sb3_qtransformer.zoo import main
 
     main()
     trials = optuna.load_study(study_name="c", storage="sqlite:///crash.db").trials
@@ -151,18 +152,27 @@ def load_entries(path):
 
 
 @pytest.mark.parametrize("env_id", list(load_entries(HYPERPARAMS_FILE)))
-def test_every_yml_entry_builds_a_model(env_id):
+def test_every_yml_entry_builds_the_model_it_states(env_id):
+    """Each entry's hyperparameters reach the model; MetaWorld entries train with the linear LR schedule."""
     entry = dict(load_entries(HYPERPARAMS_FILE)[env_id])
-    assert get_callback_list(entry) is not None
-    get_wrapper_class(entry)
+    callbacks = get_callback_list(entry)
+    assert get_wrapper_class(entry) is None  # no entry adds a wrapper: the noise is the studies' business
     kwargs = {k: v for k, v in entry.items() if k not in ZOO_ONLY_KEYS}
     if isinstance(kwargs.get("policy_kwargs"), str):
         kwargs["policy_kwargs"] = eval(kwargs["policy_kwargs"])
-    kwargs["buffer_size"] = 1000  # the entry's buffer size is fine, but no need to allocate it here
+    check_algorithm_kwargs(QTransformer, kwargs)
     env = "Pendulum-v1" if env_id in ("Pendulum-v1",) else gym.make(
         env_id if env_id != "default" else "MetaWorld/door-unlock-v3")  # fmt: skip
-    model = QTransformer(entry["policy"], env, **kwargs)
+    model = QTransformer(entry["policy"], env, buffer_size=1000, **kwargs)
+    for key, value in kwargs.items():
+        if key not in ("policy", "policy_kwargs"):
+            assert getattr(model, key) == value, key
+    for key, value in kwargs.get("policy_kwargs", {}).items():
+        assert getattr(model.q_net, key) == value, key
+    if env_id.startswith("MetaWorld/"):
+        assert [(type(c).__name__, c.name) for c in callbacks] == [("LRScheduleCallback", "linear")]
     model.learn(10)
+    assert model.num_timesteps == 10
 
 
 def test_paper_tasks_have_entries():
@@ -173,9 +183,9 @@ def test_paper_tasks_have_entries():
 
 
 def test_zoo_paper_protocol_config(tmp_path):
-    """`-conf hyperparams/qtransformer_paper.yml`: per-agent budget and batch, the paper's env and network."""
-    paper_file = HYPERPARAMS_FILE.parent / "qtransformer_paper.yml"
-    zoo("--env", "MetaWorld/reach-v3", "--gym-packages", "sb3_qtransformer.envs", "-conf", str(paper_file),
+    """`-conf qtransformer_paper.yml` (found in the package by name): per-agent budget and batch, the paper's env
+    and network."""
+    zoo("--env", "MetaWorld/reach-v3", "--gym-packages", "sb3_qtransformer.envs", "-conf", "qtransformer_paper.yml",
         "-n", "400", "-f", "logs", "--eval-freq", "-1", "-params", "n_envs:2", "learning_starts:50", "batch_size:8",
         "policy_kwargs:dict(n_bins=16,d_model=16,n_heads=2,n_layers=1)", cwd=tmp_path)  # fmt: skip
     run = tmp_path / "logs" / "qtransformer" / "MetaWorld-reach-v3_1"

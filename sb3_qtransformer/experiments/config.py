@@ -29,7 +29,7 @@ from typing import Any
 
 import yaml
 
-from sb3_qtransformer.run import RunConfig
+from sb3_qtransformer.training import RunConfig
 
 RUN_FIELDS = {f.name for f in dataclasses.fields(RunConfig)}
 BUDGET_KEYS = (RUN_FIELDS - {"seed"}) | {"seeds", "grid"}  # steps, seeds, eval settings, a sub-grid; may move the task

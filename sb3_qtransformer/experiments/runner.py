@@ -4,7 +4,7 @@ The work queue is Optuna's: a study whose trials each take one run, seed by seed
 journal file in the output folder by default (K processes on one machine), or any Optuna storage URL
 (PostgreSQL/MySQL with heartbeats, so a crashed machine's run is retried) shared by workers on many
 machines, which then need the output folder on a shared file system. Each trial trains one run
-with :func:`sb3_qtransformer.run.train_run` and returns the AUC of its success curve.
+with :func:`sb3_qtransformer.training.train_run` and returns the AUC of its success curve.
 
 Resume: a run with a ``summary.json`` is done and never redone; a run with a checkpoint goes on from
 it; a failed run (its traceback in ``error.txt``) is retried when the study is run again.
@@ -24,7 +24,7 @@ from tqdm.auto import tqdm
 
 from sb3_qtransformer.experiments.config import Cell, StudyConfig, load_study
 from sb3_qtransformer.experiments.report import auc_of_run
-from sb3_qtransformer.run import train_run
+from sb3_qtransformer.training import train_run
 
 RUNS = "runs"
 RUN_ID = "run_id"

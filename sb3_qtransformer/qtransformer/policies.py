@@ -1,4 +1,4 @@
-"""Policies for Q-Transformer: action discretizer, causal transformer Q-network, the SB3 policy.
+"""Policies for Q-Transformer: the causal transformer Q-network and the SB3 policy.
 
 Shapes in comments use B = batch, N = action dimensions, K = bins per dimension,
 H = Q-heads (2: twin heads), D = ``d_model``.
@@ -9,50 +9,20 @@ from typing import Any
 
 import numpy as np
 import torch as th
-import torch.nn.functional as F
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor, create_mlp
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
-from sb3_qtransformer.qtransformer.attention import causal_attention
-from sb3_qtransformer.qtransformer.dropout import mask_dropout
+from sb3_qtransformer.qtransformer.bins import bins_to_actions, rbf_basis
+from sb3_qtransformer.qtransformer.layers import KVCache, TransformerBlock
 from sb3_qtransformer.qtransformer.precision import BF16_MIN_DECODE_BATCH, autocast, check_precision, uses_bf16
 
-KVCache = list[tuple[th.Tensor, th.Tensor]]
 # compile_decode="auto": eager decodes of one batch size before it is compiled. On the 2-core CPU here the
 # compile takes 9 s (30 s with a cold inductor cache) and saves 0.5-0.7 ms per decode at batch 1, so it
 # pays back 15k-60k decodes later: runs of 20k steps or fewer never compile.
 COMPILE_DECODE_AFTER = 20_000
-
-
-# ---------------------------------------------------------------------------------------------
-# Action discretization: scaled actions in [-1, 1] <-> bin indices in {0, ..., K - 1}
-# ---------------------------------------------------------------------------------------------
-def actions_to_bins(scaled_actions: th.Tensor, n_bins: int) -> th.Tensor:
-    """Index of the uniform bin of [-1, 1] that holds each (scaled) action component.
-
-    :param scaled_actions: actions rescaled to [-1, 1], shape (B, N)
-    :param n_bins: number of bins per dimension
-    :return: long tensor of bin indices, shape (B, N)
-    """
-    bins = th.floor((scaled_actions + 1.0) * (n_bins / 2.0)).long()
-    return bins.clamp_(0, n_bins - 1)
-
-
-def rbf_basis(n_bins: int, n_basis: int) -> th.Tensor:
-    """(K, M) normalized Gaussian bumps over the bin centres: row k weighs M evenly spaced centres.
-
-    ``Q(k) = sum_j c_j basis[k, j]`` interpolates M values ``c_j`` smoothly across the K bins, so one
-    sample trains the Q-values of every bin near the one it took.
-    """
-    centres = th.linspace(-1.0, 1.0, n_basis)  # (M,)
-    width = 2.0 / max(n_basis - 1, 1)
-    bins = bins_to_actions(th.arange(n_bins), n_bins)  # (K,)
-    bumps = th.exp(-0.5 * ((bins[:, None] - centres[None, :]) / width) ** 2)  # (K, M)
-    bumps = bumps.masked_fill(bumps < 1e-6, 0.0)  # no denormal floats: CPU matmuls over them run ~10x slower
-    return bumps / bumps.sum(dim=1, keepdim=True)
 
 
 def batch_size(obs: PyTorchObs) -> int:
@@ -78,81 +48,6 @@ def fused_if_supported(optimizer_class: type[th.optim.Optimizer], kwargs: dict[s
     if optimizer_class in (th.optim.Adam, th.optim.AdamW) and not {"fused", "foreach"} & kwargs.keys():
         return {**kwargs, "fused": True}
     return kwargs
-
-
-def bins_to_actions(bins: th.Tensor, n_bins: int) -> th.Tensor:
-    """Centre of each bin, in [-1, 1]: ``-1 + (2k + 1) / K``.
-
-    :param bins: bin indices, shape (B, N)
-    :param n_bins: number of bins per dimension
-    :return: float tensor of scaled actions, shape (B, N)
-    """
-    return (2.0 * bins.float() + 1.0) / n_bins - 1.0
-
-
-# ---------------------------------------------------------------------------------------------
-# A compact GPT-style causal transformer with an incremental (KV cache) path
-# ---------------------------------------------------------------------------------------------
-class CausalSelfAttention(nn.Module):
-    """Multi-head causal self-attention; ``kv_cache`` turns it into one incremental step."""
-
-    def __init__(self, d_model: int, n_heads: int, dropout: float = 0.0):
-        super().__init__()
-        if d_model % n_heads != 0:
-            raise ValueError(f"d_model ({d_model}) must be divisible by n_heads ({n_heads})")
-        self.n_heads = n_heads
-        self.qkv = nn.Linear(d_model, 3 * d_model)
-        self.proj = nn.Linear(d_model, d_model)
-        self.dropout = dropout
-
-    def forward(
-        self, x: th.Tensor, kv_cache: tuple[th.Tensor, th.Tensor] | None = None
-    ) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor]]:
-        batch, seq, d_model = x.shape
-        # (B, T, 3D) -> 3 x (B, heads, T, D / heads)
-        q, k, v = self.qkv(x).view(batch, seq, 3, self.n_heads, d_model // self.n_heads).permute(2, 0, 3, 1, 4)
-        if kv_cache is not None:
-            # Incremental step: the new query sees every cached position and itself.
-            k = th.cat([kv_cache[0], k], dim=2)
-            v = th.cat([kv_cache[1], v], dim=2)
-        dropout = self.dropout if self.training else 0.0
-        if seq == 1 and kv_cache is None and not self.training:
-            y = v  # a lone token attends only to itself, with weight 1 (the targets' first dimension)
-        elif seq == 1 and not self.training:
-            # One new query over the cache (greedy decoding): plain attention beats SDPA's overhead here
-            weights = (q @ k.transpose(-2, -1)) * q.shape[-1] ** -0.5  # (B, heads, 1, T)
-            y = weights.softmax(dim=-1) @ v
-        elif kv_cache is None and seq > 1:
-            y = causal_attention(q, k, v, dropout_p=dropout)
-        else:  # one token in training (nothing to mask), or a step over a cache
-            y = F.scaled_dot_product_attention(q, k, v, dropout_p=dropout)
-        # contiguous: the lone token's y is a strided view of qkv's output, for which linear falls back to a
-        # bmm against its weight expanded over the batch (B, D, D): 1.1 ms of a 24 ms update in one CPU profile
-        y = y.transpose(1, 2).contiguous().view(batch, seq, d_model)  # (B, T, D)
-        return self.proj(y), (k, v)
-
-
-class TransformerBlock(nn.Module):
-    """Pre-norm transformer block: ``x + attn(ln(x))`` then ``x + mlp(ln(x))`` (ReLU MLP)."""
-
-    def __init__(self, d_model: int, n_heads: int, ff_mult: int = 4, dropout: float = 0.0):
-        super().__init__()
-        self.ln_attn = nn.LayerNorm(d_model)
-        self.attn = CausalSelfAttention(d_model, n_heads, dropout)
-        self.ln_mlp = nn.LayerNorm(d_model)
-        self.mlp_in = nn.Linear(d_model, ff_mult * d_model)
-        self.mlp_out = nn.Linear(ff_mult * d_model, d_model)
-        self.dropout = dropout
-
-    def forward(
-        self, x: th.Tensor, kv_cache: tuple[th.Tensor, th.Tensor] | None = None
-    ) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor]]:
-        attn_out, new_cache = self.attn(self.ln_attn(x), kv_cache)
-        x = x + attn_out
-        mlp_out = self.mlp_out(F.relu(self.mlp_in(self.ln_mlp(x))))  # ReLU: GELU costs 5-40x more on CPU here
-        if self.dropout > 0:
-            mlp_out = mask_dropout(mlp_out, self.dropout, self.training)
-        return x + mlp_out, new_cache
 
 
 class QTransformerNetwork(BasePolicy):

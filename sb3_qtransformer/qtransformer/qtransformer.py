@@ -1,10 +1,7 @@
 """Q-Transformer (Chebotar et al., 2023) as an SB3 off-policy algorithm, following section 4.1 of
 "Scalability and Noise Resilience in Q-Transformer" (equations 1-10)."""
 
-import io
-import json
 import warnings
-import zipfile
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -15,20 +12,13 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.save_util import open_path
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
 from stable_baselines3.common.utils import LinearSchedule
 
 from sb3_qtransformer.qtransformer.action_repeat import RepeatedActions
+from sb3_qtransformer.qtransformer.bins import actions_to_bins, bins_to_actions
 from sb3_qtransformer.qtransformer.buffers import MCReturnNStepReplayBuffer, MCReturnReplayBuffer
-from sb3_qtransformer.qtransformer.policies import (
-    MlpPolicy,
-    QTransformerNetwork,
-    QTransformerPolicy,
-    actions_to_bins,
-    bins_to_actions,
-    true_false_or,
-)
+from sb3_qtransformer.qtransformer.policies import MlpPolicy, QTransformerNetwork, QTransformerPolicy, true_false_or
 
 # compile_update="auto": eager updates before the loss is compiled. On a 2-core CPU the compile takes 3-30 s and,
 # in bf16, saves about 3 ms per update at batch 256 (learn() 1.22x, docs/benchmarks.md), so it pays back within
@@ -478,19 +468,6 @@ class QTransformer(OffPolicyAlgorithm):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
-
-    @classmethod
-    def load(
-        cls, path, env=None, device="auto", custom_objects=None, print_system_info=False, force_reset=True, **kwargs
-    ):
-        """SB3's ``load``; a model saved before ``action_repeat`` existed keeps its behaviour (``action_repeat=1``)."""
-        model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
-        if isinstance(path, io.IOBase):
-            path.seek(0)
-        with zipfile.ZipFile(open_path(path, "r", verbose=0, suffix="zip")) as archive:
-            if "action_repeat" not in json.loads(archive.read("data")):
-                model.action_repeat = 1
-        return model
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "q_net", "q_net_target", "_repeated", "_compiled_losses"]

@@ -30,6 +30,7 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
+from sb3_qtransformer.arguments import check_algorithm_kwargs
 from sb3_qtransformer.envs import check_backend, check_task, make_agents
 from sb3_qtransformer.evaluation import CSV_FIELDS, EvalCSVCallback
 from sb3_qtransformer.protocols import get_protocol
@@ -67,9 +68,9 @@ class RunConfig:
     robust: bool = False
     n_samples: int = 100
     debias: bool = False
-    timesteps: int = 300_000
+    timesteps: int | None = None  # None: the protocol's default budget
     seed: int = 0
-    eval_freq: int = 10_000
+    eval_freq: int | None = None  # None: the protocol's
     eval_episodes: int = 10
     device: str = "auto"
     hyperparams: dict[str, Any] = field(default_factory=dict)
@@ -80,7 +81,9 @@ class RunConfig:
             raise ValueError(f"Unknown algo {self.algo!r}; choose one of {tuple(ALGOS)}")
         if self.algo != "qtransformer" and (self.asynchronous or self.lr_schedule is not None):
             raise ValueError(f"algo={self.algo!r} runs without asynchronous agents and LR schedules")
-        get_protocol(self.protocol)
+        protocol = get_protocol(self.protocol)
+        self.timesteps = protocol.timesteps if self.timesteps is None else self.timesteps
+        self.eval_freq = protocol.eval_freq if self.eval_freq is None else self.eval_freq
         check_backend(self.backend)
         if self.asynchronous and self.backend != "ray":
             raise ValueError("asynchronous agents need backend='ray' (--backend ray --async)")
@@ -92,6 +95,7 @@ class RunConfig:
             raise ValueError(
                 f"schedule_timesteps must be an integer >= timesteps ({self.timesteps}), got {self.schedule_timesteps}"
             )
+        check_algorithm_kwargs(SAC if self.algo == "sac" else QTransformer, self.hyperparams)
         for name in ("agents", "timesteps", "eval_freq", "eval_episodes", "n_samples"):
             value = getattr(self, name)
             if int(value) != value or value < 1:
