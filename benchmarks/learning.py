@@ -34,7 +34,7 @@ from sb3_qtransformer import QTransformer
 from sb3_qtransformer.envs import make_agents
 from sb3_qtransformer.evaluation import EvalCSVCallback
 from sb3_qtransformer.protocols import PROTOCOLS, Protocol, get_protocol
-from sb3_qtransformer.run import package_versions
+from sb3_qtransformer.training import package_versions
 from sb3_qtransformer.schedules import SCHEDULES, LRScheduleCallback
 
 ALGOS = {"qtransformer": QTransformer, "sac": SAC}
