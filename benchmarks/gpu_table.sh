@@ -1,5 +1,5 @@
 #!/bin/bash
-# Issue 9's GPU table, once, on a GPU machine lent through the `device` tool (docs/benchmarks.md).
+# speed.py's GPU tables, once, on a machine with a CUDA GPU (docs/benchmarks.md).
 #
 # Here, first:  bash benchmarks/gpu_table.sh fetch
 #   downloads the wheels that the machine's image lacks (Python 3.12) into .whl/, ignored by git.

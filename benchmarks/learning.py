@@ -34,8 +34,8 @@ from sb3_qtransformer import QTransformer
 from sb3_qtransformer.envs import make_agents
 from sb3_qtransformer.evaluation import EvalCSVCallback
 from sb3_qtransformer.protocols import PROTOCOLS, Protocol, get_protocol
-from sb3_qtransformer.training import package_versions
 from sb3_qtransformer.schedules import SCHEDULES, LRScheduleCallback
+from sb3_qtransformer.training import package_versions
 
 ALGOS = {"qtransformer": QTransformer, "sac": SAC}
 

@@ -13,10 +13,9 @@
 - ``predict`` latency (deterministic) at batch 1 and at a batch of n agents: medians over rounds that
   alternate between the models.
 - Update time at batch 256 / 512 / 2048 for the default and the paper's network (``--protocol paper``
-  kwargs), fp32 vs bf16 autocast, against the update as it was when issue 9 was filed (fp32, one
-  output per bin, within-step maxima from a forward pass of the target network) and the old path
-  (the same with the smooth-bin basis), both with torch's per-tensor Adam loop (the current default is
-  the fused Adam step; the baseline also with the MLP's dropout on ``F.dropout``, as then), and fp32 and bf16
+  kwargs), fp32 vs bf16 autocast, against an anchor (fp32, one output per bin as Q-Transformer, torch's
+  per-tensor Adam loop; the default is the smooth-bin basis and the fused Adam step; the anchor also with the
+  MLP's dropout on ``F.dropout``), and fp32 and bf16
   with the loss compiled (``compile_update=True``), with this machine's fp32 and bf16 matmul peaks; medians of
   rounds that alternate between the paths. On a CPU without fast bf16 (no AMX or AVX512-BF16) the bf16 rows
   are left out, as ``precision="auto"`` is fp32 there.
@@ -45,7 +44,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from sb3_qtransformer import QTransformer
 from sb3_qtransformer.envs import make_agents
 from sb3_qtransformer.protocols import get_protocol
-from sb3_qtransformer.qtransformer import policies
+from sb3_qtransformer.qtransformer import layers
 from sb3_qtransformer.qtransformer.precision import bf16_supported
 
 COMMON = {"batch_size": 256, "train_freq": 1, "gradient_steps": 1, "learning_starts": 1000}
@@ -93,13 +92,9 @@ def time_train(model, n: int = 50) -> float:
     return (clock() - start) / n
 
 
-LOOP_ADAM = {"optimizer_kwargs": {"fused": False}}  # torch's per-tensor Adam, as when issue 9 was filed
+LOOP_ADAM = {"optimizer_kwargs": {"fused": False}}  # torch's per-tensor Adam
 UPDATE_PATHS = {  # name: (QTransformer kwargs, policy kwargs); the first is the baseline of the ratios
-    "issue-9 (per-bin, target maxima)": (
-        {"same_step_target": "target"},
-        {"precision": "fp32", "bin_basis": None, **LOOP_ADAM},
-    ),
-    "old (fp32, target-net maxima)": ({"same_step_target": "target"}, {"precision": "fp32", **LOOP_ADAM}),
+    "anchor (fp32, per-bin head, loop Adam)": ({}, {"precision": "fp32", "bin_basis": None, **LOOP_ADAM}),
     "fp32, loop Adam": ({}, {"precision": "fp32", **LOOP_ADAM}),
     "fp32": ({}, {"precision": "fp32"}),
     "fp32, compiled loss": ({"compile_update": True}, {"precision": "fp32"}),
@@ -109,7 +104,7 @@ UPDATE_PATHS = {  # name: (QTransformer kwargs, policy kwargs); the first is the
 
 
 def update_table(device: str = "cpu", batches: tuple[int, ...] = (256, 512, 2048), rounds_per_batch: int = 5) -> None:
-    """ms per update (median of alternating rounds) and its ratio to the first path (issue 9's baseline), for the
+    """ms per update (median of alternating rounds) and its ratio to the first path (the anchor), for the
     default and the paper's network."""
     env = make_agents("door-unlock-v3", 1, seed=0)
     paths = UPDATE_PATHS
@@ -136,8 +131,8 @@ def update_table(device: str = "cpu", batches: tuple[int, ...] = (256, 512, 2048
                 model.train(2, batch)
             for _ in range(rounds_per_batch):
                 for name, model in models.items():
-                    # the baseline's MLP dropout on F.dropout (a bernoulli_ draw per element), as when issue 9 was filed
-                    filed = mock.patch.object(policies, "mask_dropout", F.dropout) if name == old else None
+                    # the anchor's MLP dropout on F.dropout (a bernoulli_ draw per element)
+                    filed = mock.patch.object(layers, "mask_dropout", F.dropout) if name == old else None
                     with filed or contextlib.nullcontext():
                         start = clock()
                         model.train(n, batch)
