@@ -18,6 +18,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+from sb3_qtransformer.experiments.report import auc_of_run
 from sb3_qtransformer.experiments.stats import format_interval, iqm_interval
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -148,15 +149,206 @@ def four_tasks_figure(path: Path) -> None:
     plt.close(fig)
 
 
-TABLES = {"headline": headline_table, "four_tasks": four_tasks_table}
-MARKER = re.compile(r"(<!-- table: (\w+) -->\n)(.*?)(\n<!-- /table -->)", re.S)
+def noise_table() -> str:
+    """door-unlock under a biased reward noise (mu 20, sigma 1), ``--protocol paper-small``: AUC of success per arm."""
+    arms = {
+        "noise-free, reward centered": "clean-debias-s*",
+        "noisy reading (plain)": "mu20-plain-s*",
+        "median of 100 readings": "mu20-median-s*",
+        "median, then centered (`--debias`)": "mu20-median-debias-s*",
+        "mu 100, sigma 10: median, then centered": "mu100-sd10-median-debias-s*",
+    }
+    lines = ["| arm | AUC of success over 200k (runs) | success at 200k |", "|---|---|---|"]
+    for name, pattern in arms.items():
+        folders = sorted(RESULTS.glob(f"noise_door_unlock/{pattern}"))
+        aucs = [auc_of_run(folder) for folder in folders]
+        value = iqm_interval({name: aucs})[name] if aucs else None
+        at_end = cell(eval_runs(f"noise_door_unlock/{pattern}"), 200_000)
+        lines.append(f"| {name} | {format_interval(value, len(aucs))} | {at_end} |")
+    return "\n".join(lines)
+
+
+# option, what it changes, (file, arm) of its runs, (file, arm) of the defaults it was measured against
+TRIED = [
+    (
+        '`backup="double"`',
+        "double Q-learning over the twin heads",
+        ("drawer_close_double", "qtransformer"),
+        ("drawer_close", "qtransformer"),
+    ),
+    ('`backup="double"`', "", ("reach_double", "qtransformer"), ("reach_defaults", "qtransformer")),
+    (
+        "`ez_greedy=2`",
+        "each random action held for n ~ zeta(2) steps",
+        ("drawer_close_ez2", "qtransformer"),
+        ("drawer_close", "qtransformer"),
+    ),
+    ("`ez_greedy=2`", "", ("reach_ez2", "qtransformer"), ("reach_defaults", "qtransformer")),
+    (
+        '`act_on="mean"`',
+        "argmax over the twin heads' mean (the seed code's)",
+        ("drawer_close_act_mean", "qtransformer"),
+        ("drawer_close", "qtransformer"),
+    ),
+    ('`act_on="mean"`', "", ("reach_act_mean", "qtransformer"), ("reach_defaults", "qtransformer")),
+    (
+        "`per_dim_heads=True`",
+        "one output layer per action dimension",
+        ("reach_per_dim_heads", "qtransformer-perdim"),
+        ("reach_per_dim_heads", "qtransformer"),
+    ),
+    (
+        '`per_dim_heads="residual"`',
+        "the shared head plus a per-dimension correction",
+        ("reach_per_dim_residual", "qtransformer-residual"),
+        ("reach_per_dim_residual", "qtransformer"),
+    ),
+    (
+        '`same_step_target="target"`',
+        "within-step maxima from the target network (Q-Transformer's)",
+        ("reach_same_step_target", "qtransformer-sst-target"),
+        ("reach_same_step_target", "qtransformer-defaults"),
+    ),
+    (
+        "`mc_return_bound=True` (kept)",
+        "Q-Transformer's Monte-Carlo lower bound",
+        ("reach_mc_bound", "qtransformer-mc"),
+        ("reach_mc_bound", "qtransformer-defaults"),
+    ),
+    (
+        "`eta=0.1` (kept)",
+        "the conservative term of eq. 7",
+        ("drawer_close_eta01", "qtransformer"),
+        ("drawer_close", "qtransformer"),
+    ),
+    ("`eta=0.1` (kept)", "", ("reach_eta01", "qtransformer"), ("reach_defaults", "qtransformer")),
+    (
+        "`n_q_heads=5` (kept)",
+        "an ensemble of 5 heads, their minimum",
+        ("door_unlock_200k_heads5", "qtransformer-heads5"),
+        ("door_unlock_200k_heads5", "qtransformer-defaults"),
+    ),
+    (
+        "`d_model=128` (kept)",
+        "a wider network",
+        ("door_unlock_width128", "qtransformer-w128"),
+        ("door_unlock_width128", "qtransformer-rs01"),
+    ),
+    (
+        "`batch_size=512`",
+        "a larger batch",
+        ("door_unlock_batch512", "qtransformer-b512"),
+        ("door_unlock_batch512", "qtransformer-defaults"),
+    ),
+    (
+        "`n_steps=1`",
+        "one-step returns",
+        ("door_unlock_nstep1", "qtransformer-nstep1"),
+        ("door_unlock_nstep1", "qtransformer-defaults"),
+    ),
+    (
+        "`n_steps=5`",
+        "five-step returns",
+        ("door_unlock_nstep5", "qtransformer-nstep5"),
+        ("door_unlock_nstep5", "qtransformer-defaults"),
+    ),
+    (
+        "`target_update_interval=1`",
+        "the EMA every update",
+        ("door_unlock_target_every_step", "qtransformer-tui1"),
+        ("door_unlock_target_every_step", "qtransformer-defaults"),
+    ),
+    (
+        "`learning_starts=2000`",
+        "the seed code's random start",
+        ("drawer_close_ls2000", "qtransformer-learning_starts2000"),
+        ("drawer_close_ls2000", "qtransformer-defaults"),
+    ),
+    (
+        "`--lr-schedule linear`",
+        "linear LR decay at the defaults",
+        ("door_unlock_linear_lr", "qtransformer-linear-lr"),
+        ("door_unlock_linear_lr", "qtransformer-defaults"),
+    ),
+    (
+        "Gaussian `action_noise` 0.1",
+        "TD3-style noise on the action",
+        ("door_unlock_action_noise01", "qtransformer-action_noise01"),
+        ("door_unlock_action_noise01", "qtransformer-defaults"),
+    ),
+    (
+        "`exploration_fraction=0.5`",
+        "epsilon decayed over half the run",
+        ("reach_explo05", "qtransformer-explo05"),
+        ("reach_explo05", "qtransformer-defaults"),
+    ),
+]
+
+
+def late_success(name: str, arm: str) -> pd.Series:
+    """Per seed, the mean success over the last quarter of the budget of one arm of an option experiment."""
+    data = pd.read_csv(RESULTS / "options" / f"{name}.csv")
+    data = data[data["arm"] == arm]
+    return data[data["step"] > 0.75 * data["step"].max()].groupby("seed")["success_rate"].mean()
+
+
+def tried_table() -> str:
+    """The options measured and not made the default: each arm's success over the last quarter of the budget, IQM
+    and 95% interval across seeds, beside the defaults it was measured against."""
+    lines = ["| option | what it changes | budget | option | defaults | runs (`benchmarks/results/options/`) |"]
+    lines.append("|---|---|---|---|---|---|")
+    for option, change, (name, arm), (ref_name, ref_arm) in TRIED:
+        values, reference = late_success(name, arm), late_success(ref_name, ref_arm)
+        scores = iqm_interval({"option": values.to_numpy(), "defaults": reference.to_numpy()})
+        budget = int(pd.read_csv(RESULTS / "options" / f"{name}.csv")["step"].max())
+        where = f"`{name}`" + ("" if ref_name == name else f", defaults `{ref_name}`")
+        lines.append(
+            f"| {option} | {change} | {budget:,} steps | {format_interval(scores['option'], len(values))} | "
+            f"{format_interval(scores['defaults'], len(reference))} | {where} |"
+        )
+    return "\n".join(lines)
+
+
+def options_table() -> str:
+    """Every option experiment of ``benchmarks/results/options``: each arm's success over the last quarter of its
+    budget (per run the mean over those evaluations), the IQM across seeds (rliable) and the lowest and highest run
+    (a bootstrap interval for each of these 250 arms would take minutes; the tables above have them)."""
+    from rliable import metrics
+
+    lines = [
+        "| experiment | arm | budget | success, last quarter: IQM (lowest, highest run; runs) |",
+        "|---|---|---|---|",
+    ]
+    for path in sorted((RESULTS / "options").glob("*.csv")):
+        data = pd.read_csv(path)
+        budget = int(data["step"].max())
+        late = data[data["step"] > 0.75 * budget].groupby(["arm", "seed"])["success_rate"].mean()
+        for arm, values in late.groupby(level="arm"):
+            iqm = metrics.aggregate_iqm(values.to_numpy()[:, None])
+            spread = f"{iqm:.2f} ({values.min():.2f}, {values.max():.2f}; {len(values)})"
+            lines.append(f"| `{path.stem}` | {arm} | {budget:,} | {spread} |")
+    return "\n".join(lines)
+
+
+TABLES = {
+    "headline": headline_table,
+    "four_tasks": four_tasks_table,
+    "noise": noise_table,
+    "tried": tried_table,
+    "options": options_table,
+}
+MARKER = re.compile(r"(<!-- table: (\w+) -->\n)(.*?)(<!-- /table -->)", re.S)
 
 
 def fill_tables(text: str, tables: dict[str, str]) -> str:
-    """``text`` with each ``<!-- table: NAME -->`` block replaced by ``tables[NAME]``."""
-    return MARKER.sub(
-        lambda m: m.group(1) + tables[m.group(2)] + m.group(4) if m.group(2) in tables else m.group(0), text
-    )
+    """``text`` with the lines between each ``<!-- table: NAME -->`` and the next ``<!-- /table -->`` replaced by
+    ``tables[NAME]`` (names without a table are left as they are)."""
+
+    def fill(match: re.Match) -> str:
+        name = match.group(2)
+        return match.group(1) + tables[name] + "\n" + match.group(4) if name in tables else match.group(0)
+
+    return MARKER.sub(fill, text)
 
 
 def main() -> None:

@@ -39,7 +39,7 @@ def write_config(path, grid, **extra):
         ("lr_schedules_agents", 16, 96),
         ("noise_fixed_mean", 8, 48),
         ("noise_fixed_sigma", 21, 126),
-        ("auc_tasks", 36, 216),
+        ("auc_tasks", 40, 240),
     ],
 )
 def test_paper_study_grids(name, cells, paper_cells):
@@ -51,6 +51,19 @@ def test_paper_study_grids(name, cells, paper_cells):
     steps = 300_000 if name == "lr_schedules_agents" else 600_000  # section 5: T = 300k; section 6: 600k
     assert all(c.config.timesteps == steps for c in paper)
     assert all(c.config.protocol == "paper" for c in smoke + paper)  # x-axes in env steps of one agent
+
+
+def test_fig5_cpu_budget_is_paper_small_six_arms_two_seeds():
+    cells = load_study(CONFIGS / "auc_tasks.yml").expand("cpu")
+    assert len(cells) == 4 * 6 * 2
+    assert all(c.config.protocol == "paper-small" and c.config.timesteps == 200_000 for c in cells)
+    mu20 = {dict(c.params)["arm"]: c.config for c in cells if dict(c.params)["task"] == "hammer-v3" and c.seed == 0}
+    assert (mu20["mu20-median+debias"].noise_mean, mu20["mu20-median+debias"].robust) == (20.0, True)
+    assert mu20["mu20-median+debias"].debias and not mu20["mu20-median"].debias
+    noise_free = mu20["noise-free"]  # the same run as four_tasks' QTransformer cell, so it is reused
+    four_tasks = load_study(CONFIGS / "four_tasks.yml").expand("cpu")
+    same = [c.config for c in four_tasks if dict(c.params) == {"algo": "qtransformer", "task": "hammer-v3"}][0]
+    assert noise_free == same
 
 
 def test_expansion_values_and_budget_merge():

@@ -19,14 +19,19 @@ def iqm_interval(scores: dict[str, np.ndarray]) -> dict[str, tuple[float, float,
     from rliable import metrics
 
     arrays = {name: np.asarray(values, dtype=float).reshape(len(values), -1) for name, values in scores.items()}
-    with warnings.catch_warnings():  # arch's notice that a RandomState will give way to a Generator
-        warnings.simplefilter("ignore", FutureWarning)
-        points, intervals = rly.get_interval_estimates(
-            arrays,
-            lambda x: np.array([metrics.aggregate_iqm(x)]),
-            reps=BOOTSTRAP_REPS,
-            random_state=np.random.RandomState(BOOTSTRAP_SEED),
-        )
+    state = np.random.get_state()  # arch's bootstrap also draws from numpy's global generator: seed it, then restore
+    np.random.seed(BOOTSTRAP_SEED)
+    try:
+        with warnings.catch_warnings():  # arch's notice that a RandomState will give way to a Generator
+            warnings.simplefilter("ignore", FutureWarning)
+            points, intervals = rly.get_interval_estimates(
+                arrays,
+                lambda x: np.array([metrics.aggregate_iqm(x)]),
+                reps=BOOTSTRAP_REPS,
+                random_state=np.random.RandomState(BOOTSTRAP_SEED),
+            )
+    finally:
+        np.random.set_state(state)
     return {n: (float(points[n][0]), float(intervals[n][0, 0]), float(intervals[n][1, 0])) for n in arrays}
 
 
