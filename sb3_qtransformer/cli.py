@@ -233,30 +233,33 @@ def build_parser() -> argparse.ArgumentParser:
 COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "study": cmd_study}
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def _with_extras(program: str, run) -> int:
+    """``run()``, or exit 2 with the extra to install where an optional dependency is missing."""
     try:
-        return COMMANDS[args.command](args)
+        return run()
     except ModuleNotFoundError as error:
         message = missing_extra_message(error)
         if message is None:
             raise
-        print(f"sb3-qtransformer {args.command}: {message}", file=sys.stderr)
+        print(f"{program}: {message}", file=sys.stderr)
         return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return _with_extras(f"sb3-qtransformer {args.command}", lambda: COMMANDS[args.command](args))
 
 
 def zoo_main() -> int:
     """``sb3-qtransformer-zoo``: rl-zoo3's ``train`` with QTransformer registered (the ``zoo`` extra)."""
-    try:
+
+    def run() -> int:
         from sb3_qtransformer.zoo import main as zoo
-    except ModuleNotFoundError as error:
-        message = missing_extra_message(error)
-        if message is None:
-            raise
-        print(f"sb3-qtransformer-zoo: {message}", file=sys.stderr)
-        return 2
-    zoo()
-    return 0
+
+        zoo()
+        return 0
+
+    return _with_extras("sb3-qtransformer-zoo", run)
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@
 - ``default``: MetaWorld's own 500-step episodes, success if any step succeeds, budgets in SB3
   timesteps (env steps of all agents together), ``QTransformer``'s own defaults (which, while training,
   play each chosen action for 2 env steps: ``action_repeat=2``).
-- ``paper``: what the paper's seed code ran (``../shared/DESIGN.md``, "The paper's protocol"):
+- ``paper``: what the paper's seed code ran (``docs/protocols.md``):
   200 raw steps an episode with action repeat 2 (100 decisions, reward summed over the repeat and
   scaled by 0.5), success = the last step's, budgets and the x-axis in raw env steps of one agent,
   one gradient step per decision of each agent on a batch of 512 per agent, and its network and

@@ -2,6 +2,8 @@ import json
 import math
 import shutil
 import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -144,3 +146,31 @@ def test_checkpoint_survives_a_write_that_dies(tmp_path, monkeypatch):
     with pytest.raises(OSError, match="no space"):
         save_checkpoint(model, path)
     assert QTransformer.load(path).num_timesteps == 40  # the previous checkpoint, whole
+
+
+def test_a_missing_extra_is_named(monkeypatch, capsys):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def without_optuna(name, *args, **kwargs):
+        if name == "optuna" or name.startswith("optuna."):
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", without_optuna)
+    for module in [m for m in sys.modules if m.startswith(("sb3_qtransformer.experiments", "optuna"))]:
+        monkeypatch.delitem(sys.modules, module)
+    config = Path(__file__).resolve().parent.parent / "zoo_configs" / "four_tasks.yml"
+    assert main(["study", "run", str(config)]) == 2
+    assert "pip install 'sb3-qtransformer[zoo]'" in capsys.readouterr().err
+
+
+def test_unknown_hyperparameter_fails_before_writing(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["train", "--out", str(out), "--hyperparams", "batchsize=3"]) == 2
+    error = capsys.readouterr().err
+    assert "Unknown hyperparameter 'batchsize'" in error and "batch_size" in error
+    assert not out.exists()
+    assert main(["train", "--out", str(out), "--hyperparams", "policy_kwargs={d_modle: 8}"]) == 2
+    assert "d_model" in capsys.readouterr().err and not out.exists()

@@ -62,7 +62,8 @@ def test_fig5_cpu_budget_is_paper_small_six_arms_two_seeds():
     assert mu20["mu20-median+debias"].debias and not mu20["mu20-median"].debias
     noise_free = mu20["noise-free"]  # the same run as four_tasks' QTransformer cell, so it is reused
     four_tasks = load_study(CONFIGS / "four_tasks.yml").expand("cpu")
-    same = [c.config for c in four_tasks if dict(c.params) == {"algo": "qtransformer", "task": "hammer-v3"}][0]
+    cell = {"algo": "qtransformer", "task": "hammer-v3"}
+    same = next(c.config for c in four_tasks if dict(c.params) == cell and c.seed == 0)
     assert noise_free == same
 
 
