@@ -13,7 +13,7 @@ import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 from sb3_qtransformer import QTransformer
-from sb3_qtransformer.envs import make_agents
+from sb3_qtransformer.agents import make_agents
 
 
 def speed(n_agents: int, vec_env_cls, steps: int) -> float:

@@ -31,7 +31,7 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_qtransformer import QTransformer
-from sb3_qtransformer.envs import make_agents
+from sb3_qtransformer.agents import make_agents
 from sb3_qtransformer.evaluation import EvalCSVCallback
 from sb3_qtransformer.protocols import PROTOCOLS, Protocol, get_protocol
 from sb3_qtransformer.schedules import SCHEDULES, LRScheduleCallback

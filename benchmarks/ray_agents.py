@@ -25,8 +25,8 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
 from sb3_qtransformer import QTransformer
+from sb3_qtransformer.agents import make_agents
 from sb3_qtransformer.async_dqt import AsyncQTransformer
-from sb3_qtransformer.envs import make_agents
 from sb3_qtransformer.evaluation import EvalCSVCallback
 from sb3_qtransformer.ray_agents import RayVecEnv
 

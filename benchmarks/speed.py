@@ -42,7 +42,7 @@ from stable_baselines3 import SAC
 from torch.utils.flop_counter import FlopCounterMode
 
 from sb3_qtransformer import QTransformer
-from sb3_qtransformer.envs import make_agents
+from sb3_qtransformer.agents import make_agents
 from sb3_qtransformer.protocols import get_protocol
 from sb3_qtransformer.qtransformer import layers
 from sb3_qtransformer.qtransformer.precision import bf16_supported

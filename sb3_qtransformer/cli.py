@@ -31,7 +31,7 @@ def add_train_parser(sub) -> None:
     p.add_argument("--agents", type=int, default=1, help="parallel agents (DQT), one process or Ray actor each")
     p.add_argument(
         "--backend",
-        choices=("subproc", "ray"),  # sb3_qtransformer.envs.BACKENDS (not imported here: the CLI starts fast)
+        choices=("subproc", "ray"),  # sb3_qtransformer.agents.BACKENDS (not imported here: the CLI starts fast)
         default="subproc",
         help="subproc: agents in SubprocVecEnv workers on this machine; ray: agents as Ray actors",
     )

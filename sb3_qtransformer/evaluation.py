@@ -160,7 +160,8 @@ def evaluate_model(
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from sb3_qtransformer.envs import TASKS, make_agents
+    from sb3_qtransformer.agents import make_agents
+    from sb3_qtransformer.envs import TASKS
     from sb3_qtransformer.qtransformer import QTransformer
 
     model_file, zoo_env = find_model(path)

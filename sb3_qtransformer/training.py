@@ -30,8 +30,9 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
+from sb3_qtransformer.agents import check_backend, make_agents
 from sb3_qtransformer.arguments import check_algorithm_kwargs
-from sb3_qtransformer.envs import check_backend, check_task, make_agents
+from sb3_qtransformer.envs import check_task
 from sb3_qtransformer.evaluation import CSV_FIELDS, EvalCSVCallback
 from sb3_qtransformer.protocols import get_protocol
 from sb3_qtransformer.qtransformer import QTransformer

@@ -10,8 +10,8 @@ import pandas as pd
 import pytest
 
 from sb3_qtransformer import QTransformer
+from sb3_qtransformer.agents import make_agents
 from sb3_qtransformer.cli import main
-from sb3_qtransformer.envs import make_agents
 from sb3_qtransformer.protocols import get_protocol
 from sb3_qtransformer.training import save_checkpoint
 from tests.conftest import SMALL_POLICY
@@ -103,7 +103,7 @@ def test_train_repeat2_protocol_counts_raw_env_steps(tmp_path, capsys, monkeypat
         made.append(env_kwargs)
         return make_agents(*args, env_kwargs=env_kwargs, **kwargs)
 
-    monkeypatch.setattr("sb3_qtransformer.envs.make_agents", recording_make_agents)
+    monkeypatch.setattr("sb3_qtransformer.agents.make_agents", recording_make_agents)
     assert main(["evaluate", str(out), "--episodes", "1"]) == 0
     assert "reach-v3 (repeat2 protocol): success rate" in capsys.readouterr().out
     assert main(["evaluate", str(out / "model.zip"), "--episodes", "1", "--protocol", "default"]) == 0

@@ -6,9 +6,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from sb3_qtransformer.agents import make_agents
 from sb3_qtransformer.cli import main
 from sb3_qtransformer.debias import CenteredReward
-from sb3_qtransformer.envs import make_agents
 from sb3_qtransformer.wrappers import NoisyReward
 from tests.conftest import ConstantReward
 

@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-from sb3_qtransformer.envs import PAPER_TASKS, TASKS, check_task, env_id, make_agents
+from sb3_qtransformer.agents import make_agents
+from sb3_qtransformer.envs import PAPER_TASKS, TASKS, check_task, env_id
 from sb3_qtransformer.wrappers import NoisyReward
 
 

@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from sb3_qtransformer import QTransformer
-from sb3_qtransformer.envs import make_agents
+from sb3_qtransformer.agents import make_agents
 from sb3_qtransformer.protocols import PROTOCOLS, get_protocol
 from sb3_qtransformer.training import RunConfig, train_run
 from sb3_qtransformer.wrappers import EpisodeSuccess

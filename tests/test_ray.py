@@ -13,8 +13,8 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_qtransformer import QTransformer
+from sb3_qtransformer.agents import make_agents
 from sb3_qtransformer.cli import main
-from sb3_qtransformer.envs import make_agents
 from sb3_qtransformer.schedules import LRScheduleCallback
 from tests.conftest import SMALL, SMALL_POLICY, ConstantReward
 

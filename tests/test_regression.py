@@ -15,7 +15,7 @@ import torch as th
 from stable_baselines3.common.logger import Logger
 
 from sb3_qtransformer import QTransformer
-from sb3_qtransformer.envs import make_agents
+from sb3_qtransformer.agents import make_agents
 from sb3_qtransformer.protocols import get_protocol
 
 PINNED = Path(__file__).parent / "data" / "pinned_losses.json"

@@ -187,7 +187,7 @@ def test_tensorboard(tmp_path):
 
 
 def test_dummy_vec_env_of_metaworld():
-    from sb3_qtransformer.envs import make_agents
+    from sb3_qtransformer.agents import make_agents
 
     env = make_agents("door-unlock-v3", 2, vec_env_cls=DummyVecEnv)
     model = QTransformer("MlpPolicy", env, **SMALL)
