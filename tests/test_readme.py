@@ -19,8 +19,8 @@ def test_ci_runs_the_readme_test_command():
 
 
 def test_readme_main_job_parses_with_defaults():
-    main_job = readme_commands()[0]
-    assert "pip install" in main_job and "sb3-qtransformer train --task door-unlock-v3" in main_job
+    (main_job,) = [block for block in readme_commands() if "sb3-qtransformer train --task door-unlock-v3" in block]
+    assert main_job.startswith("python3 -m venv") and "pip install" in main_job  # a fresh machine: one line does all
     args = build_parser().parse_args(main_job.split("sb3-qtransformer ", 1)[1].split())
     assert args.task == "door-unlock-v3" and args.agents == 1 and not args.no_progress
     assert args.protocol == "paper-small"  # the setting measured in docs/results.md
