@@ -7,12 +7,7 @@ import torch as th
 
 from sb3_qtransformer import QTransformer
 from sb3_qtransformer.qtransformer.bins import rbf_basis
-from sb3_qtransformer.qtransformer.buffers import (
-    MCReturnNStepReplayBuffer,
-    MCReturnReplayBuffer,
-    load_replay,
-    save_replay,
-)
+from sb3_qtransformer.qtransformer.buffers import ReturnReplayBuffer, load_replay, save_replay
 from sb3_qtransformer.qtransformer.precision import bf16_supported, uses_bf16
 from tests.conftest import SMALL, SMALL_POLICY, ContextualProduct
 
@@ -84,15 +79,15 @@ def test_reward_scale_scales_the_targets():
     assert th.allclose(half, 0.5 * one)
 
 
-@pytest.mark.parametrize(("n_steps", "cls"), [(1, MCReturnReplayBuffer), (3, MCReturnNStepReplayBuffer)])
-def test_mc_returns_match_a_hand_computation(n_steps, cls):
+@pytest.mark.parametrize("n_steps", [1, 3])
+def test_mc_returns_match_a_hand_computation(n_steps):
     model = QTransformer(
         "MlpPolicy", "Pendulum-v1", mc_return_bound=True, n_steps=n_steps, gamma=0.9, learning_starts=50,
         batch_size=8, policy_kwargs=SMALL_POLICY,
     )  # fmt: skip
     model.learn(450)  # Pendulum: 200-step episodes of 100 decisions (action_repeat 2): two ended, one under way
     buffer = model.replay_buffer
-    assert isinstance(buffer, cls) and buffer.gamma == 0.9
+    assert isinstance(buffer, ReturnReplayBuffer) and buffer.gamma == 0.9 and buffer.n_steps == n_steps
     rewards, expected, running = buffer.rewards[:200, 0], np.zeros(200), 0.0
     for step in reversed(range(200)):
         running = rewards[step] + 0.9 * (0.0 if step in (99, 199) else running)

@@ -10,6 +10,7 @@ from stable_baselines3.common.utils import get_device
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_qtransformer import QTransformer
+from sb3_qtransformer.qtransformer.buffers import ReturnReplayBuffer
 from tests.conftest import SMALL
 
 ALGOS = [QTransformer]
@@ -54,10 +55,8 @@ def test_multi_env_n_updates(gradient_steps):
 
 
 def test_n_steps_uses_n_step_buffer():
-    from stable_baselines3.common.buffers import NStepReplayBuffer
-
     model = QTransformer("MlpPolicy", "Pendulum-v1", n_steps=3, action_repeat=1, gamma=0.9, **SMALL)
-    assert isinstance(model.replay_buffer, NStepReplayBuffer)
+    assert isinstance(model.replay_buffer, ReturnReplayBuffer) and model.replay_buffer.n_steps == 3
     model.learn(120)
     discounts = model.replay_buffer.sample(64).discounts.flatten()  # gamma**3; gamma or gamma**2 where cut short
     assert all(any(abs(d - 0.9**k) < 1e-5 for k in (1, 2, 3)) for d in discounts.tolist())

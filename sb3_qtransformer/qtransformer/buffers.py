@@ -1,4 +1,10 @@
-"""Replay buffers that also keep each transition's Monte-Carlo return (Q-Transformer's lower bound).
+"""The replay buffer of n-step returns and Monte-Carlo returns (Q-Transformer's lower bound).
+
+SB3's ``NStepReplayBuffer`` computes n-step returns at sampling time, but draws each sample's env index
+inside ``_get_samples`` and supports no ``optimize_memory_usage``. :class:`ReturnReplayBuffer` does the
+same n-step computation with env indices it draws itself, so everything a sample reads (observations,
+rewards, dones and the Monte-Carlo return) comes from the same (position, env) rows, and it also stores
+each next observation only once when asked to (``optimize_memory_usage``).
 
 Q-Transformer (Chebotar et al., 2023) clamps its targets from below by the discounted return that
 the data actually obtained from (s_t, a_t): the optimal Q-value can be no lower. The return of a
@@ -10,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
-from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
@@ -21,64 +28,101 @@ class MCReturnSamples(ReplayBufferSamples):
     mc_returns: th.Tensor
 
 
-class MCReturnMixin:
-    """Adds ``mc_returns`` to a replay buffer: discounted returns filled in when each episode ends.
+class ReturnReplayBuffer(ReplayBuffer):
+    """SB3's ``ReplayBuffer`` with n-step returns (as SB3's ``NStepReplayBuffer``, also with
+    ``optimize_memory_usage``) and, with ``mc_returns``, each transition's Monte-Carlo return.
 
-    :param gamma: discount of the returns (the algorithm's)
+    Samples carry the n-step return as ``rewards`` and its bootstrap discount ``gamma**k`` as ``discounts``
+    (``k`` < n where the episode ends or is cut first; ``None`` for ``n_steps=1``), and, with ``mc_returns``,
+    the Monte-Carlo returns as ``mc_returns``.
+
+    :param n_steps: rewards summed per sample before bootstrapping
+    :param gamma: discount of the n-step and Monte-Carlo returns (the algorithm's)
+    :param mc_returns: keep each transition's discounted return, filled in when its episode ends
     """
 
-    buffer_size: int
-    n_envs: int
-    pos: int
-    rewards: np.ndarray
-
-    def __init__(self, *args, gamma: float = 0.99, **kwargs):
-        if isinstance(self, NStepReplayBuffer):
-            kwargs["gamma"] = gamma
-        super().__init__(*args, **kwargs)
-        self.gamma = gamma
-        self.mc_returns = np.full((self.buffer_size, self.n_envs), -np.inf, dtype=np.float32)
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        n_steps: int = 1,
+        gamma: float = 0.99,
+        mc_returns: bool = False,
+    ):
+        super().__init__(
+            buffer_size, observation_space, action_space, device, n_envs, optimize_memory_usage, handle_timeout_termination
+        )
+        if n_steps < 1:
+            raise ValueError(f"n_steps must be >= 1, got {n_steps}")
+        self.n_steps, self.gamma = int(n_steps), gamma
+        self.mc_returns = np.full((self.buffer_size, self.n_envs), -np.inf, dtype=np.float32) if mc_returns else None
         self.episode_lengths = np.zeros(self.n_envs, dtype=np.int64)  # steps of each env's current episode
 
     def add(self, obs, next_obs, action, reward, done, infos) -> None:
         pos = self.pos
-        super().add(obs, next_obs, action, reward, done, infos)  # type: ignore[misc]
+        super().add(obs, next_obs, action, reward, done, infos)
+        if self.mc_returns is None:
+            return
         self.mc_returns[pos] = -np.inf
         self.episode_lengths += 1
         for env_index in np.flatnonzero(done):
-            self._fill_returns(env_index, last=pos)
+            self.fill_returns(env_index, last=pos)
             self.episode_lengths[env_index] = 0
         # a buffer smaller than an episode keeps only what it holds
         np.minimum(self.episode_lengths, self.buffer_size, out=self.episode_lengths)
 
-    def _fill_returns(self, env_index: int, last: int) -> None:
+    def fill_returns(self, env_index: int, last: int) -> None:
         """Discounted returns backwards over the episode of ``env_index`` that ended at position ``last``."""
+        assert self.mc_returns is not None
         positions = (last - np.arange(self.episode_lengths[env_index])) % self.buffer_size  # last .. first
         running = 0.0
         for position in positions:
             running = float(self.rewards[position, env_index]) + self.gamma * running
             self.mc_returns[position, env_index] = running
 
-    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> MCReturnSamples:
-        # SB3 draws the env index of each sample as its first random call: replay it to read the returns
-        state = np.random.get_state()
-        samples = super()._get_samples(batch_inds, env)  # type: ignore[misc]
-        after = np.random.get_state()
-        np.random.set_state(state)
-        env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
-        np.random.set_state(after)
-        mc_returns = self.mc_returns[batch_inds, env_indices][:, None]
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
+        env_indices = np.random.randint(0, self.n_envs, size=batch_inds.shape)  # every field below reads these rows
+        # the transition at pos - 1 ends the stored data: no n-step window runs past it (restored below)
+        last_valid = self.pos - 1
+        timeouts_before = self.timeouts[last_valid].copy()
+        self.timeouts[last_valid] = np.logical_or(timeouts_before, np.logical_not(self.dones[last_valid]))
+
+        # r_t + gamma r_{t+1} + ... up to n rewards, stopping at the first end or cut of the episode
+        indices = (batch_inds[:, None] + np.arange(self.n_steps)) % self.buffer_size  # (B, n)
+        rewards = self._normalize_reward(self.rewards[indices, env_indices[:, None]], env)
+        ends = np.logical_or(self.dones[indices, env_indices[:, None]], self.timeouts[indices, env_indices[:, None]])
+        steps = np.where(ends.any(axis=1), ends.argmax(axis=1), self.n_steps - 1)  # index of the last reward
+        mask = np.arange(self.n_steps) <= steps[:, None]
+        powers = self.gamma ** np.arange(self.n_steps, dtype=np.float32)
+        returns = (rewards * powers * mask).sum(axis=1, keepdims=True)
+        discounts = self.gamma ** mask.sum(axis=1, keepdims=True).astype(np.float32)
+
+        last = (batch_inds + steps) % self.buffer_size
+        if self.optimize_memory_usage:
+            next_obs = self.observations[(last + 1) % self.buffer_size, env_indices]
+        else:
+            next_obs = self.next_observations[last, env_indices]
+        dones = (self.dones[last, env_indices] * (1.0 - self.timeouts[last, env_indices]))[:, None].astype(np.float32)
+        self.timeouts[last_valid] = timeouts_before
+
+        samples = ReplayBufferSamples(
+            observations=self.to_torch(self._normalize_obs(self.observations[batch_inds, env_indices], env)),
+            actions=self.to_torch(self.actions[batch_inds, env_indices]),
+            next_observations=self.to_torch(self._normalize_obs(next_obs, env)),
+            dones=self.to_torch(dones),
+            rewards=self.to_torch(returns),
+            discounts=self.to_torch(discounts) if self.n_steps > 1 else None,
+        )
+        if self.mc_returns is None:
+            return samples
         result = MCReturnSamples(*samples)
-        result.mc_returns = th.as_tensor(mc_returns, device=samples.rewards.device)  # type: ignore[misc]
+        result.mc_returns = self.to_torch(self.mc_returns[batch_inds, env_indices][:, None])  # type: ignore[misc]
         return result
-
-
-class MCReturnReplayBuffer(MCReturnMixin, ReplayBuffer):
-    """SB3's ``ReplayBuffer`` with Monte-Carlo returns."""
-
-
-class MCReturnNStepReplayBuffer(MCReturnMixin, NStepReplayBuffer):
-    """SB3's ``NStepReplayBuffer`` with Monte-Carlo returns."""
 
 
 def save_replay(buffer: ReplayBuffer, path: str | Path, num_timesteps: int) -> None:
@@ -94,7 +138,7 @@ def save_replay(buffer: ReplayBuffer, path: str | Path, num_timesteps: int) -> N
         for name, value in vars(buffer).items()
         if isinstance(value, np.ndarray) and value.shape[:1] == (buffer.buffer_size,)
     }
-    if isinstance(buffer, MCReturnMixin):
+    if isinstance(buffer, ReturnReplayBuffer) and buffer.mc_returns is not None:
         arrays["episode_lengths"] = buffer.episode_lengths
     path = Path(path)
     partial = path.with_name(path.stem + ".partial.npz")
@@ -120,8 +164,8 @@ def load_replay(buffer: ReplayBuffer, path: str | Path, num_timesteps: int) -> b
         ongoing = ~buffer.dones[last].astype(bool)
         buffer.timeouts[last, ongoing] = True
         buffer.dones[last, ongoing] = 1.0
-        if isinstance(buffer, MCReturnMixin):  # the cut episodes' returns, as at any episode end
+        if isinstance(buffer, ReturnReplayBuffer) and buffer.mc_returns is not None:  # the cut episodes' returns
             for env_index in np.flatnonzero(ongoing):
-                buffer._fill_returns(env_index, last=last)
+                buffer.fill_returns(env_index, last=last)
             buffer.episode_lengths[:] = 0
     return True

@@ -17,7 +17,7 @@ from stable_baselines3.common.utils import LinearSchedule
 
 from sb3_qtransformer.qtransformer.action_repeat import RepeatedActions
 from sb3_qtransformer.qtransformer.bins import actions_to_bins, bins_to_actions
-from sb3_qtransformer.qtransformer.buffers import MCReturnNStepReplayBuffer, MCReturnReplayBuffer
+from sb3_qtransformer.qtransformer.buffers import ReturnReplayBuffer
 from sb3_qtransformer.qtransformer.policies import MlpPolicy, QTransformerNetwork, QTransformerPolicy, true_false_or
 
 # compile_update="auto": eager updates before the loss is compiled. On a 2-core CPU the compile takes 3-30 s and,
@@ -97,8 +97,9 @@ class QTransformer(OffPolicyAlgorithm):
         the buffer keeps its bin
     :param replay_buffer_class: replay buffer class (``None``: chosen automatically)
     :param replay_buffer_kwargs: keyword arguments of the replay buffer
-    :param optimize_memory_usage: memory efficient replay buffer
-    :param n_steps: n-step returns (SB3's ``NStepReplayBuffer``) when > 1
+    :param optimize_memory_usage: memory efficient replay buffer (each next observation stored once; SB3's rule:
+        needs ``replay_buffer_kwargs={"handle_timeout_termination": False}``), also with n-step returns
+    :param n_steps: n-step returns when > 1 (:class:`.ReturnReplayBuffer`, SB3's ``NStepReplayBuffer`` computation)
     :param target_update_interval: update the target network every ``target_update_interval`` gradient steps
     :param exploration_fraction: fraction of training over which epsilon decays linearly (eq. 2)
     :param exploration_initial_eps: initial probability of a random action
@@ -240,12 +241,12 @@ class QTransformer(OffPolicyAlgorithm):
             )
 
     def _setup_model(self) -> None:
-        if self.mc_return_bound and self.replay_buffer_class is None:
-            self.replay_buffer_class = MCReturnNStepReplayBuffer if self.n_steps > 1 else MCReturnReplayBuffer
-            self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "gamma": self.gamma}
-            if self.n_steps > 1:
-                self.replay_buffer_kwargs["n_steps"] = self.n_steps
-        with warnings.catch_warnings():  # our n-step buffer above is set up with n_steps
+        # n-step or Monte-Carlo returns: one buffer for both, which also supports optimize_memory_usage
+        if self.replay_buffer_class is None and (self.n_steps > 1 or self.mc_return_bound):
+            self.replay_buffer_class = ReturnReplayBuffer
+            own = {"n_steps": self.n_steps, "gamma": self.gamma, "mc_returns": self.mc_return_bound}
+            self.replay_buffer_kwargs = {**own, **self.replay_buffer_kwargs}
+        with warnings.catch_warnings():  # our buffer above is set up with n_steps
             warnings.filterwarnings("ignore", message="`n_steps=.*` is ignored because a custom")
             super()._setup_model()
         self._create_aliases()
