@@ -82,7 +82,9 @@ def test_mc_returns_by_hand():
 def test_optimize_memory_usage_samples_the_same(n_steps):
     """Each next observation stored once: the same samples where next_obs is the next step's observation."""
     plain = make(ReturnReplayBuffer, n_steps=n_steps, gamma=0.9, handle_timeout_termination=False)
-    lean = make(ReturnReplayBuffer, n_steps=n_steps, gamma=0.9, optimize_memory_usage=True, handle_timeout_termination=False)
+    lean = make(
+        ReturnReplayBuffer, n_steps=n_steps, gamma=0.9, optimize_memory_usage=True, handle_timeout_termination=False
+    )
     assert hasattr(plain, "next_observations") and not hasattr(lean, "next_observations")
     for buffer in (plain, lean):
         fill(buffer)

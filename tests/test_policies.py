@@ -229,7 +229,7 @@ def test_bf16_training_runs_its_attention_through_the_compiled_product(monkeypat
         shapes.append((tuple(q.shape), q.dtype, None if keep is None else (tuple(keep.shape), round(1 - 1 / scale, 4))))
         return attention.written_out_attention(q, k, v, keep, scale)
 
-    monkeypatch.setattr(attention, "_compiled_attention", recording)
+    monkeypatch.setattr(attention, "compiled_attention", lambda: recording)
     kwargs = {"n_bins": 32, "d_model": 64, "precision": "bf16", "dropout": 0.1}
     q_net = QTransformer("MlpPolicy", _SmallEnv(), policy_kwargs=kwargs, seed=1).q_net
     q_net.set_training_mode(True)
@@ -246,7 +246,7 @@ def test_attention_compile_failure_falls_back_to_sdpa(monkeypatch):
     def broken(*args, **kwargs):
         raise RuntimeError("no C++ compiler")
 
-    monkeypatch.setattr(attention, "_compiled_attention", broken)
+    monkeypatch.setattr(attention, "compiled_attention", lambda: broken)
     monkeypatch.setattr(attention, "use_compiled", True)
     q, k, v = _qkv(th.bfloat16)
     with pytest.warns(UserWarning, match="torch.compile failed .*no C\\+\\+ compiler.*using SDPA"):

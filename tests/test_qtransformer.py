@@ -1,5 +1,8 @@
 """Unit tests of the algorithm: eq. 9 targets, losses, errors, logging, and a task only QT solves."""
 
+import subprocess
+import sys
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -320,3 +323,15 @@ def test_target_network_follows_eq_10_every_interval_updates(interval):
         expected = target if model._n_updates % interval else updated
         for got, want in zip(model.q_net_target.parameters(), expected, strict=True):
             th.testing.assert_close(got.detach(), want.detach())
+
+
+def test_import_leaves_the_compiler_and_extras_unloaded():
+    """Every CLI call, subprocess agent and Ray actor imports the package: the compiler (seconds) waits for a
+    compile, and the extras (Optuna, Ray, plots, the zoo) wait for the commands that use them."""
+    modules = ("torch._dynamo", "torch._inductor", "optuna", "ray", "matplotlib", "pandas", "rliable", "rl_zoo3")
+    code = (
+        "import sys, sb3_qtransformer, sb3_qtransformer.cli, sb3_qtransformer.training, sb3_qtransformer.agents; "
+        f"print([m for m in {modules!r} if m in sys.modules])"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "[]"

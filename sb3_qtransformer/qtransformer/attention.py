@@ -8,7 +8,9 @@ failed compile (or with ``use_compiled = False``), runs SDPA. Its dropout mask i
 compiled graph (:mod:`.dropout`): inductor's in-graph RNG added 78% to its time at batch 512.
 """
 
+import functools
 import warnings
+from collections.abc import Callable
 
 import torch as th
 import torch.nn.functional as F
@@ -33,8 +35,13 @@ def written_out_attention(
     return (weights.unsqueeze(-1) * v.unsqueeze(-3)).sum(-2).to(dtype)  # (B, heads, T, d)
 
 
-# One static graph per input shape (dynamic shapes halve the gain); compiled on first call, not at import
-_compiled_attention = th.compile(written_out_attention, dynamic=False)
+@functools.cache
+def compiled_attention() -> Callable[..., th.Tensor]:
+    """``written_out_attention`` under ``torch.compile``, one static graph per input shape (dynamic shapes halve
+    the gain). Made at its first use: importing the compiler takes seconds, which no import should pay."""
+    return th.compile(written_out_attention, dynamic=False)
+
+
 use_compiled = True  # False: SDPA everywhere (set after a failed compile)
 
 
@@ -44,8 +51,8 @@ def causal_attention(q: th.Tensor, k: th.Tensor, v: th.Tensor, dropout_p: float 
     if use_compiled and q.dtype == th.bfloat16 and q.device.type == "cpu":
         try:
             if dropout_p > 0:
-                return _compiled_attention(q, k, v, *keep_mask((*q.shape[:-1], q.shape[-2]), dropout_p, q.device))
-            return _compiled_attention(q, k, v)
+                return compiled_attention()(q, k, v, *keep_mask((*q.shape[:-1], q.shape[-2]), dropout_p, q.device))
+            return compiled_attention()(q, k, v)
         except Exception as error:  # no C++ toolchain, an unsupported op, ...: SDPA from now on
             warnings.warn(
                 f"causal_attention: torch.compile failed ({type(error).__name__}: {error}); using SDPA",

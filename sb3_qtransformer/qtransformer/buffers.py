@@ -55,7 +55,13 @@ class ReturnReplayBuffer(ReplayBuffer):
         mc_returns: bool = False,
     ):
         super().__init__(
-            buffer_size, observation_space, action_space, device, n_envs, optimize_memory_usage, handle_timeout_termination
+            buffer_size,
+            observation_space,
+            action_space,
+            device,
+            n_envs,
+            optimize_memory_usage,
+            handle_timeout_termination,
         )
         if n_steps < 1:
             raise ValueError(f"n_steps must be >= 1, got {n_steps}")
