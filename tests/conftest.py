@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch as th
 
-SMALL_POLICY = {"n_bins": 16, "d_model": 16, "n_heads": 2, "state_net_arch": [32]}
+SMALL_POLICY = {"n_bins": 16, "d_model": 16, "n_heads": 2, "net_arch": [32]}
 SMALL = {"policy_kwargs": SMALL_POLICY, "learning_starts": 50, "batch_size": 32, "buffer_size": 2000}
 
 

@@ -23,7 +23,7 @@ TINY = [
     "--hyperparams",
     "learning_starts=100",
     "batch_size=32",
-    "policy_kwargs={n_bins: 16, d_model: 16, n_heads: 2, state_net_arch: [32]}",
+    "policy_kwargs={n_bins: 16, d_model: 16, n_heads: 2, net_arch: [32]}",
 ]
 
 

@@ -175,7 +175,7 @@ def test_solves_contextual_task_that_needs_autoregression():
         learning_starts=200,
         batch_size=64,
         exploration_fraction=0.3,
-        policy_kwargs={"n_bins": 4, "d_model": 32, "n_heads": 2, "state_net_arch": [32]},
+        policy_kwargs={"n_bins": 4, "d_model": 32, "n_heads": 2, "net_arch": [32]},
         seed=0,
     )
     model.learn(2500)

@@ -24,7 +24,7 @@ budgets:
     seeds: 1
     eval_freq: 200
     eval_episodes: 1
-    hyperparams: {learning_starts: 100, batch_size: 32, policy_kwargs: {n_bins: 16, d_model: 16, n_heads: 2, state_net_arch: [32]}}
+    hyperparams: {learning_starts: 100, batch_size: 32, policy_kwargs: {n_bins: 16, d_model: 16, n_heads: 2, net_arch: [32]}}
   cpu:                   # a 2-core machine: paper-small, 200,000 env steps, 2 seeds, six arms (about 30-60 min a run)
     protocol: paper-small
     timesteps: 200000

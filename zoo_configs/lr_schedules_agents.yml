@@ -15,7 +15,7 @@ budgets:
     seeds: 1
     eval_freq: 200
     eval_episodes: 1
-    hyperparams: {learning_starts: 100, batch_size: 32, policy_kwargs: {n_bins: 16, d_model: 16, n_heads: 2, state_net_arch: [32]}}
+    hyperparams: {learning_starts: 100, batch_size: 32, policy_kwargs: {n_bins: 16, d_model: 16, n_heads: 2, net_arch: [32]}}
   reduced:               # what a 2-core machine runs in about an hour (see docs/results.md)
     timesteps: 15000
     seeds: 1

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
@@ -28,9 +28,9 @@ class MCReturnSamples(ReplayBufferSamples):
     mc_returns: th.Tensor
 
 
-class ReturnReplayBuffer(ReplayBuffer):
-    """SB3's ``ReplayBuffer`` with n-step returns (as SB3's ``NStepReplayBuffer``, also with
-    ``optimize_memory_usage``) and, with ``mc_returns``, each transition's Monte-Carlo return.
+class ReturnReplayBuffer(NStepReplayBuffer):
+    """SB3's ``NStepReplayBuffer``, also with ``optimize_memory_usage``, and with ``mc_returns`` each
+    transition's Monte-Carlo return. ``n_steps=1`` samples as SB3's ``ReplayBuffer``.
 
     Samples carry the n-step return as ``rewards`` and its bootstrap discount ``gamma**k`` as ``discounts``
     (``k`` < n where the episode ends or is cut first; ``None`` for ``n_steps=1``), and, with ``mc_returns``,
@@ -54,7 +54,8 @@ class ReturnReplayBuffer(ReplayBuffer):
         gamma: float = 0.99,
         mc_returns: bool = False,
     ):
-        super().__init__(
+        ReplayBuffer.__init__(  # NStepReplayBuffer's own __init__ only refuses optimize_memory_usage
+            self,
             buffer_size,
             observation_space,
             action_space,

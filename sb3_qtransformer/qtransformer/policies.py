@@ -66,7 +66,7 @@ class QTransformerNetwork(BasePolicy):
     :param n_heads: attention heads
     :param ff_mult: width of the block MLP, as a multiple of ``d_model``
     :param dropout: dropout in attention and MLP
-    :param state_net_arch: hidden sizes of the MLP from features to the state token
+    :param net_arch: hidden sizes of the MLP from features to the state token
     :param n_q_heads: Q-heads on the shared body: 1, 2 (twin heads) or more (an ensemble); their minimum is used
     :param bin_basis: ``None``: one output and one input embedding per bin (Q-Transformer); M: M smooth
         basis functions per dimension, interpolated across the bins (``rbf_basis``) for both the Q-values
@@ -92,7 +92,7 @@ class QTransformerNetwork(BasePolicy):
         n_heads: int = 2,
         ff_mult: int = 2,
         dropout: float = 0.0,
-        state_net_arch: list[int] | None = None,
+        net_arch: list[int] | None = None,
         n_q_heads: int = 2,
         bin_basis: int | None = 32,
         precision: str = "auto",
@@ -110,9 +110,9 @@ class QTransformerNetwork(BasePolicy):
         self.n_bins = n_bins
         self.n_q_heads = n_q_heads
         self.bin_basis = bin_basis if bin_basis is not None and bin_basis < n_bins else None
-        state_net_arch = [256] if state_net_arch is None else state_net_arch
+        net_arch = [256] if net_arch is None else net_arch
 
-        self.state_encoder = nn.Sequential(*create_mlp(features_dim, d_model, state_net_arch, nn.ReLU))
+        self.state_encoder = nn.Sequential(*create_mlp(features_dim, d_model, net_arch, nn.ReLU))
         # One embedding table per previous action dimension (of its K bins, or of its M basis functions)
         self.action_embedding = nn.Embedding(max(self.n_dims - 1, 1) * (self.bin_basis or n_bins), d_model)
         self.position_embedding = nn.Parameter(th.zeros(self.n_dims, d_model))
@@ -283,7 +283,7 @@ class QTransformerPolicy(BasePolicy):
     :param n_heads: attention heads
     :param ff_mult: block MLP width as a multiple of ``d_model``
     :param dropout: dropout rate
-    :param state_net_arch: hidden sizes of the state-token MLP
+    :param net_arch: hidden sizes of the state-token MLP
     :param n_q_heads: Q-heads on the shared body, their minimum used: 1, 2 (twin heads, default) or more
     :param bin_basis: ``None`` (a Q-value per bin) or the number of smooth basis functions per dimension
     :param precision: "auto" (bf16 autocast for the transformer where the hardware runs it fast: AMX or
@@ -313,7 +313,7 @@ class QTransformerPolicy(BasePolicy):
         n_heads: int = 2,
         ff_mult: int = 2,
         dropout: float = 0.0,
-        state_net_arch: list[int] | None = None,
+        net_arch: list[int] | None = None,
         n_q_heads: int = 2,
         bin_basis: int | None = 32,
         precision: str = "auto",
@@ -350,7 +350,7 @@ class QTransformerPolicy(BasePolicy):
             "n_heads": n_heads,
             "ff_mult": ff_mult,
             "dropout": dropout,
-            "state_net_arch": state_net_arch,
+            "net_arch": net_arch,
             "n_q_heads": n_q_heads,
             "bin_basis": bin_basis,
             "precision": check_precision(precision),

@@ -449,8 +449,8 @@ class QTransformer(OffPolicyAlgorithm):
         """Uniformly random bins, returned as actions in the env's scale, shape (n, *action_shape)."""
         n_dims = int(np.prod(self.action_space.shape))
         bins = th.as_tensor(np.random.randint(0, self.n_bins, size=(n, n_dims)))
-        scaled = bins_to_actions(bins, self.n_bins).numpy()
-        return self.policy.unscale_action(scaled).reshape((n, *self.action_space.shape)).astype(self.action_space.dtype)
+        scaled = bins_to_actions(bins, self.n_bins).numpy().reshape((n, *self.action_space.shape))
+        return self.policy.unscale_action(scaled).astype(self.action_space.dtype)
 
     def learn(
         self: SelfQTransformer,
