@@ -5,7 +5,7 @@
 Writes ``docs/figures/*.png`` and the tables between ``<!-- table: NAME -->`` and ``<!-- /table -->`` markers in
 ``README.md`` and ``docs/*.md``. Success is the deterministic evaluation's (10 episodes); across seeds every table
 gives the IQM and its 95% stratified-bootstrap interval (rliable), with the number of runs in brackets.
-``tests/test_docs_numbers.py`` checks that the committed tables equal what this script computes.
+``tests/test_docs.py`` checks that the committed tables equal what this script computes.
 """
 
 import re
@@ -17,6 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.patches import Patch
 
 from sb3_qtransformer.experiments.report import auc_of_run
 from sb3_qtransformer.experiments.stats import format_interval, iqm_interval
@@ -36,8 +37,10 @@ PUBLISHED = {
 
 
 def eval_runs(pattern: str) -> list[pd.DataFrame]:
-    """``eval.csv`` of every run folder matching ``pattern`` under ``benchmarks/results``."""
-    return [pd.read_csv(path) for path in sorted(RESULTS.glob(f"{pattern}/eval.csv"))]
+    """``eval.csv`` of every finished run (its ``summary.json`` written) matching ``pattern`` under
+    ``benchmarks/results``: a run still under way counts once it ends."""
+    paths = sorted(RESULTS.glob(f"{pattern}/eval.csv"))
+    return [pd.read_csv(path) for path in paths if (path.parent / "summary.json").exists()]
 
 
 def option_runs(name: str, arm: str) -> list[pd.DataFrame]:
@@ -330,12 +333,85 @@ def options_table() -> str:
     return "\n".join(lines)
 
 
+# Fig. 5 at the cpu budget of zoo_configs/auc_tasks.yml (its noise-free cells are four_tasks' QTransformer runs)
+AUC_ARMS = ("noise-free", "sigma10-plain", "sigma10-median", "mu20-plain", "mu20-median", "mu20-median+debias")
+
+
+def auc_runs(task: str, arm: str) -> list[float]:
+    """AUC of success of every finished run of one Fig. 5 cell (``auc_of_run``: over the evaluations' span)."""
+    folders = sorted(RESULTS.glob(f"auc_tasks/runs/task-{task}__arm-{arm}/seed*"))
+    return [auc_of_run(folder) for folder in folders if (folder / "summary.json").exists()]
+
+
+def auc_iqm(task: str, arm: str) -> tuple[tuple[float, float, float] | None, int]:
+    aucs = auc_runs(task, arm)
+    return (iqm_interval({arm: aucs})[arm] if aucs else None), len(aucs)
+
+
+def fig5_table() -> str:
+    """AUC of success per task and arm (IQM and its interval over seeds), and the debiased median at mu 20 as a
+    fraction of noise-free."""
+    lines = [
+        "| task | " + " | ".join(AUC_ARMS) + " | mu20-median+debias / noise-free |",
+        "|---|" + "---|" * (len(AUC_ARMS) + 1),
+    ]
+    for task in FOUR_TASKS:
+        values = {arm: auc_iqm(task, arm) for arm in AUC_ARMS}
+        (clean, _), (debiased, _) = values["noise-free"], values["mu20-median+debias"]
+        ratio = f"{debiased[0] / clean[0]:.2f}" if clean and debiased and clean[0] > 0 else "-"
+        cells = " | ".join(format_interval(value, n) for value, n in values.values())
+        lines.append(f"| {task} | {cells} | {ratio} |")
+    return "\n".join(lines)
+
+
+def fig5_claims_table() -> str:
+    """The paper's claims on the data: the median's AUC minus the plain noisy reward's, per task and noise."""
+    lines = [
+        "| task | sigma 10: median - plain | mu 20: median - plain | mu 20: median+debias - plain |",
+        "|---|---|---|---|",
+    ]
+    for task in FOUR_TASKS:
+        cells = []
+        for noise, arm in (("sigma10", "median"), ("mu20", "median"), ("mu20", "median+debias")):
+            (robust, n), (plain, m) = auc_iqm(task, f"{noise}-{arm}"), auc_iqm(task, f"{noise}-plain")
+            cells.append(f"{robust[0] - plain[0]:+.2f} ({n} vs {m})" if robust and plain else "-")
+        lines.append(f"| {task} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def fig5_figure(path: Path) -> None:
+    fig, ax = plt.subplots(figsize=(11, 3.6))
+    width = 0.8 / len(AUC_ARMS)
+    for index, arm in enumerate(AUC_ARMS):
+        x, heights, errors = [], [], []
+        for position, task in enumerate(FOUR_TASKS):
+            value, _ = auc_iqm(task, arm)
+            if value is not None:
+                x.append(position + (index - (len(AUC_ARMS) - 1) / 2) * width)
+                heights.append(value[0])
+                errors.append((value[0] - value[1], value[2] - value[0]))
+        errors_array = np.array(errors).T if errors else None
+        ax.bar(x, heights, width, yerr=errors_array, capsize=2, label=arm, color=f"C{index}")
+    ax.set_xticks(range(len(FOUR_TASKS)), FOUR_TASKS)
+    ax.set_xlim(-0.5, len(FOUR_TASKS) - 0.5)
+    title = "Fig. 5 at 200k env steps, --protocol paper-small: IQM over seeds, 95% interval (no bar: not run)"
+    ax.set(ylabel="AUC of success", ylim=(0, 1.05), title=title)
+    ax.grid(alpha=0.3, axis="y")
+    handles = [Patch(color=f"C{index}", label=arm) for index, arm in enumerate(AUC_ARMS)]  # also for arms not run
+    ax.legend(handles=handles, fontsize=7, ncol=3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 TABLES = {
     "headline": headline_table,
     "four_tasks": four_tasks_table,
     "noise": noise_table,
     "tried": tried_table,
     "options": options_table,
+    "fig5": fig5_table,
+    "fig5_claims": fig5_claims_table,
 }
 MARKER = re.compile(r"(<!-- table: (\w+) -->\n)(.*?)(<!-- /table -->)", re.S)
 
@@ -355,6 +431,7 @@ def main() -> None:
     FIGURES.mkdir(parents=True, exist_ok=True)
     main_job_figure(FIGURES / "main_job_door_unlock.png")
     four_tasks_figure(FIGURES / "four_tasks.png")
+    fig5_figure(FIGURES / "fig5_auc_tasks.png")
     tables = {name: make() for name, make in TABLES.items()}
     for page in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
         text = page.read_text()

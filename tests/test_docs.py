@@ -37,7 +37,15 @@ def test_docs_build_with_warnings_as_errors(tmp_path):
     assert (tmp_path / "algorithm.html").is_file() and (tmp_path / "api.html").is_file()
 
 
-@pytest.mark.parametrize("name", ["headline", "four_tasks", "noise", "tried", "options"])
+TABLES = ["headline", "four_tasks", "noise", "tried", "options", "fig5", "fig5_claims"]
+
+
+def test_every_table_is_checked():
+    pytest.importorskip("rliable")
+    assert sorted(figures().TABLES) == sorted(TABLES)
+
+
+@pytest.mark.parametrize("name", TABLES)
 def test_docs_tables_equal_what_the_data_gives(name):
     pytest.importorskip("rliable")
     module = figures()
@@ -48,6 +56,18 @@ def test_docs_tables_equal_what_the_data_gives(name):
     for page in found:
         text = page.read_text()
         assert module.fill_tables(text, {name: table}) == text, f"{page.name}: the {name} table drifted from the data"
+
+
+def test_fig5_noise_free_runs_are_the_four_task_runs():
+    """Fig. 5's noise-free cells are copies of the four-task grid's QTransformer runs (same config, same seeds)."""
+    results = ROOT / "benchmarks" / "results"
+    copies = sorted(results.glob("auc_tasks/runs/task-*__arm-noise-free/seed*"))
+    assert copies, "no noise-free Fig. 5 run"
+    for copy in copies:
+        task = copy.parent.name.removeprefix("task-").removesuffix("__arm-noise-free")
+        original = results / "four_tasks" / "runs" / f"algo-qtransformer__task-{task}" / copy.name
+        for name in ("eval.csv", "config.json", "summary.json"):
+            assert (copy / name).read_bytes() == (original / name).read_bytes(), f"{copy}/{name}"
 
 
 def test_fill_tables_replaces_only_between_its_markers():
