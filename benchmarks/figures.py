@@ -8,6 +8,7 @@ gives the IQM and its 95% stratified-bootstrap interval (rliable), with the numb
 ``tests/test_docs.py`` checks that the committed tables equal what this script computes.
 """
 
+import json
 import re
 from pathlib import Path
 
@@ -94,16 +95,30 @@ def headline_table() -> str:
     return "\n".join(lines)
 
 
+def hours_per_run(pattern: str) -> str:
+    """Mean wall time of the finished runs matching ``pattern``, in hours (``-`` for none)."""
+    summaries = [json.loads(path.read_text()) for path in sorted(RESULTS.glob(f"{pattern}/summary.json"))]
+    return f"{np.mean([summary['wall_time_s'] for summary in summaries]) / 3600:.1f}" if summaries else "-"
+
+
 def four_tasks_table() -> str:
-    lines = ["| task | QTransformer | SAC | SAC (published) | TD-MPC2 (published) |", "|---|---|---|---|---|"]
+    lines = [
+        "| task | QTransformer | SAC | SAC (published) | TD-MPC2 (published) | QTransformer - TD-MPC2 | "
+        "hours a run, QTransformer / SAC |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for task in FOUR_TASKS:
-        qt, sac = (eval_runs(f"four_tasks/runs/algo-{algo}__task-{task}/seed*") for algo in ("qtransformer", "sac"))
-        qt = [run for run in qt if success_at(run, 200_000) is not None]
-        sac = [run for run in sac if success_at(run, 200_000) is not None]
+        patterns = {algo: f"four_tasks/runs/algo-{algo}__task-{task}/seed*" for algo in ("qtransformer", "sac")}
+        qt, sac = (
+            [run for run in eval_runs(pattern) if success_at(run, 200_000) is not None] for pattern in patterns.values()
+        )
         published = PUBLISHED[task]
+        qt_value, _ = interval_at(qt, 200_000)
+        gap = f"{qt_value[0] - published['TD-MPC2']:+.2f}" if qt_value else "-"
+        hours = " / ".join(hours_per_run(pattern) for pattern in patterns.values())
         lines.append(
             f"| {task} | {cell(qt, 200_000)} | {cell(sac, 200_000)} | {published['SAC']:.2f} | "
-            f"{published['TD-MPC2']:.2f} |"
+            f"{published['TD-MPC2']:.2f} | {gap} | {hours} |"
         )
     return "\n".join(lines)
 
