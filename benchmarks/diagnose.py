@@ -9,7 +9,7 @@ the range, and the greedy first-dimension Q-value there (against ``q_mean``, the
 its spread over bins (max - min: the scale of the action gap the argmax has to resolve).
 
     python benchmarks/diagnose.py --task reach-v3 --steps 20000 --seed 0 --name default
-    python benchmarks/diagnose.py --task reach-v3 --steps 20000 --kwargs '{"same_step_target": "target"}'
+    python benchmarks/diagnose.py --task reach-v3 --steps 20000 --kwargs '{"eta": 0.1}' --name eta01
     python benchmarks/diagnose.py --kwargs '{"policy_kwargs": {"bin_basis": null}}' --name per-bin
     python benchmarks/diagnose.py --action-noise 0.1 --name gauss01   # TD3-style noise on top of epsilon
     python benchmarks/diagnose.py --task hammer-v3 --protocol paper-small --steps 200000 --every 10000
@@ -66,9 +66,6 @@ class Diagnostics(BaseCallback):
             q_greedy = q_first.amax(dim=1).mean()
             q_spread = (q_first.amax(dim=1) - q_first.amin(dim=1)).mean()  # the action gap's scale
         q_data, mc_return = self.data_q_and_returns(2_000)
-        soft = ""  # backup="soft": its alpha and the policy's entropy per dimension (nats)
-        if "train/ent_coef" in logged:
-            soft = f"alpha={logged['train/ent_coef']:.3g} entropy={logged['train/entropy']:.2f} "
         print(
             f"{self.name} t={self.num_timesteps * self.x_per_timestep:.0f} eval_reward={reward:.0f} "
             f"success={np.mean(successes):.2f} "
@@ -76,7 +73,7 @@ class Diagnostics(BaseCallback):
             f"reward_so_far={seen.mean():.2f} recent_reward={seen[-self.every :].mean():.2f} "
             f"greedy_bins_per_dim={spread} greedy_at_edge={[round(float(e), 2) for e in edge]} "
             f"q_greedy_dim1={float(q_greedy):.1f} q_spread_dim1={float(q_spread):.2f} "
-            f"q_data={q_data:.1f} mc_return={mc_return:.1f} {soft}{time.perf_counter() - self.start:.0f}s",
+            f"q_data={q_data:.1f} mc_return={mc_return:.1f} {time.perf_counter() - self.start:.0f}s",
             flush=True,
         )
         return True
