@@ -153,14 +153,14 @@ def main_job_figure(path: Path) -> None:
 def four_tasks_figure(path: Path) -> None:
     fig, axes = plt.subplots(1, 4, figsize=(15, 3.4), sharey=True)
     for ax, task in zip(axes, FOUR_TASKS, strict=True):
-        for algo, label in (("qtransformer", "QTransformer"), ("sac", "SAC")):
-            plot_curves(ax, eval_runs(f"four_tasks/runs/algo-{algo}__task-{task}/seed*"), label)
+        for algo, label, color in (("qtransformer", "QTransformer", "C0"), ("sac", "SAC", "C1")):  # one color each
+            plot_curves(ax, eval_runs(f"four_tasks/runs/algo-{algo}__task-{task}/seed*"), label, color)
         for (name, value), marker in zip(PUBLISHED[task].items(), ("s", "*"), strict=True):
             ax.plot([200_000], [value], marker, color="gray" if name == "SAC" else "k", label=f"{name} (published)")
-        ax.set(title=task, xlabel="env steps", ylim=(-0.03, 1.03))
+        ax.set(title=task, xlabel="env steps", xlim=(0, 210_000), ylim=(-0.03, 1.03))
         ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
     axes[0].set_ylabel("success rate")
-    axes[0].legend(fontsize=7)
     fig.suptitle("--protocol paper-small: mean over seeds, band from the lowest to the highest run", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
