@@ -30,6 +30,17 @@ def make(cls, **kwargs) -> ReplayBuffer:
     return cls(SIZE * N_ENVS, OBS, ACTIONS, device="cpu", n_envs=N_ENVS, **kwargs)
 
 
+def same_seed_samples(expected_buffer: ReplayBuffer, buffer: ReplayBuffer):
+    """A batch of each buffer drawn from the same seed; asserts that every common field is equal."""
+    np.random.seed(1)
+    expected = expected_buffer.sample(256)
+    np.random.seed(1)
+    got = buffer.sample(256)
+    for field in ("observations", "actions", "next_observations", "dones", "rewards"):
+        assert np.array_equal(getattr(got, field).numpy(), getattr(expected, field).numpy()), field
+    return expected, got
+
+
 @pytest.mark.parametrize(("n_steps", "full"), [(1, False), (3, False), (3, True)])
 def test_samples_equal_sb3s(n_steps, full):
     """Same data and seed: the samples of SB3's buffer (NStepReplayBuffer for n > 1), field by field."""
@@ -37,12 +48,7 @@ def test_samples_equal_sb3s(n_steps, full):
     ours = make(ReturnReplayBuffer, n_steps=n_steps, gamma=0.9, mc_returns=True)
     for buffer in (sb3, ours):
         fill(buffer, steps=SIZE + 20 if full else STEPS)
-    np.random.seed(1)
-    expected = sb3.sample(256)
-    np.random.seed(1)
-    got = ours.sample(256)
-    for field in ("observations", "actions", "next_observations", "dones", "rewards"):
-        assert np.array_equal(getattr(got, field).numpy(), getattr(expected, field).numpy()), field
+    expected, got = same_seed_samples(sb3, ours)
     if n_steps == 1:
         assert got.discounts is None and expected.discounts is None
     else:
@@ -88,12 +94,7 @@ def test_optimize_memory_usage_samples_the_same(n_steps):
     assert hasattr(plain, "next_observations") and not hasattr(lean, "next_observations")
     for buffer in (plain, lean):
         fill(buffer)
-    np.random.seed(2)
-    expected = plain.sample(256)
-    np.random.seed(2)
-    got = lean.sample(256)
-    for field in ("observations", "actions", "next_observations", "dones", "rewards"):
-        assert np.array_equal(getattr(got, field).numpy(), getattr(expected, field).numpy()), field
+    same_seed_samples(plain, lean)
 
 
 def test_qtransformer_with_n_steps_and_optimize_memory_usage():
