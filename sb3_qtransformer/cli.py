@@ -196,6 +196,13 @@ def add_study_parser(sub) -> None:
     run.add_argument("--out", type=Path, default=None, help="results folder (default: studies/<name>-<budget>)")
     run.add_argument("--workers", type=int, default=1, help="local worker processes")
     run.add_argument("--storage", default=None, help="Optuna storage shared by workers on many machines")
+    run.add_argument(
+        "--only",
+        action="append",
+        default=[],
+        metavar="AXIS=V1,V2",
+        help="run only these values of a grid axis (repeatable), e.g. --only algo=qtransformer --only task=hammer-v3",
+    )
     report = actions.add_parser("report", help="figures (PNG) and AUC table (CSV, Markdown) of a results folder")
     report.add_argument("out", type=Path)
 
@@ -210,7 +217,13 @@ def cmd_study(args: argparse.Namespace) -> int:
             print(written["auc_md"].read_text())
             return 0
         out = args.out or Path("studies") / f"{load_study(args.config).name}-{args.budget}"
-        result = run_study(args.config, args.budget, out, workers=args.workers, storage=args.storage)
+        only = {}
+        for item in args.only:
+            axis, sep, values = item.partition("=")
+            if not sep:
+                raise ValueError(f"--only {item!r}: write AXIS=VALUE[,VALUE...], e.g. task=hammer-v3")
+            only[axis] = values.split(",")
+        result = run_study(args.config, args.budget, out, workers=args.workers, storage=args.storage, only=only)
     except (FileNotFoundError, ValueError) as error:
         print(f"sb3-qtransformer study {args.action}: {error}", file=sys.stderr)
         return 2

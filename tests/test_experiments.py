@@ -248,3 +248,22 @@ def test_a_second_invocation_leaves_a_live_workers_run_alone(tmp_path):
         trial.set_user_attr("worker", f"{socket.gethostname()}:{pid}")
     # this process is alive: its run is not retried; the ended process's run is
     assert _Study(config, "smoke", out, storage=None).enqueue_retries(stale_running=True) == ["agents-2/seed0"]
+
+
+def test_only_runs_part_of_a_grid_and_the_rest_goes_on(tmp_path, capsys):
+    config = write_config(tmp_path / "tiny.yml", {"agents": [1, 2], "lr_schedule": ["linear", "log_curve"]})
+    out = tmp_path / "out"
+    part = run_study(config, "smoke", out, progress=False, only={"agents": ["2"], "lr_schedule": ["linear"]})
+    assert part["ran"] == ["agents-2__lr_schedule-linear/seed0"] and part["pending"] == []
+    rest = run_study(config, "smoke", out, progress=False)  # the whole grid: only the other three run
+    assert len(rest["done"]) == 4 and "agents-2__lr_schedule-linear/seed0" not in rest["ran"]
+
+    other = tmp_path / "other"
+    args = ["study", "run", str(config), "--out", str(other)]
+    assert main([*args, "--only", "agents=3"]) == 2
+    assert "--only agents=3: choose values among ['1', '2']" in capsys.readouterr().err
+    assert main([*args, "--only", "task"]) == 2
+    assert "write AXIS=VALUE" in capsys.readouterr().err
+    assert main([*args, "--only", "seed=0"]) == 2
+    assert "--only axis 'seed' unknown; choose among ['agents', 'lr_schedule']" in capsys.readouterr().err
+    assert not other.exists()  # refused before anything was written

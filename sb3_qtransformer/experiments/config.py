@@ -132,14 +132,35 @@ class StudyConfig:
         pairs = list(values.items()) if isinstance(values, dict) else [(value, {name: value}) for value in values]
         return pairs if keep is None else [(label, fields) for label, fields in pairs if label in keep]
 
-    def expand(self, budget: str) -> list[Cell]:
-        """Every grid point x seed at ``budget`` (``smoke``, ``paper``, ...), as validated RunConfigs."""
+    def select(self, only: dict[str, list[str]]) -> dict[str, list[Any]]:
+        """The grid values named by ``only`` (axis -> values as text, e.g. from ``--only task=hammer-v3``).
+
+        :raises ValueError: for an axis or a value the grid does not have, listing the valid ones
+        """
+        selected = {}
+        for name, texts in only.items():
+            if name not in self.grid:
+                raise ValueError(f"{self.name}: --only axis {name!r} unknown; choose among {list(self.grid)}")
+            labels = {str(label): label for label, _ in self.axis_values(name)}
+            unknown = [text for text in texts if text not in labels]
+            if unknown or not texts:
+                raise ValueError(f"{self.name}: --only {name}={','.join(texts)}: choose values among {list(labels)}")
+            selected[name] = [labels[text] for text in texts]
+        return selected
+
+    def expand(self, budget: str, only: dict[str, list[Any]] | None = None) -> list[Cell]:
+        """Every grid point x seed at ``budget`` (``smoke``, ``paper``, ...), as validated RunConfigs.
+
+        :param only: keep only these values of some axes (:meth:`select`), within the budget's own sub-grid
+        """
         if budget not in self.budgets:
             raise ValueError(f"{self.name}: unknown budget {budget!r}; choose one of {sorted(self.budgets)}")
         scale = dict(self.budgets[budget])
         seeds = int(scale.pop("seeds", 1))
         hyperparams = {**self.base.get("hyperparams", {}), **scale.pop("hyperparams", {})}
         subgrid = scale.pop("grid", {})
+        for name, kept in (only or {}).items():
+            subgrid[name] = [label for label in subgrid.get(name, kept) if label in kept]
         names = list(self.grid)
         cells = []
         for values in itertools.product(*(self.axis_values(name, subgrid.get(name)) for name in names)):

@@ -28,6 +28,7 @@ from sb3_qtransformer.training import train_run
 
 RUNS = "runs"
 RUN_ID = "run_id"
+Only = dict[str, list[Any]] | None  # grid values to keep, per axis (StudyConfig.select)
 
 
 def make_storage(storage: str | None, out: Path) -> optuna.storages.BaseStorage:
@@ -79,9 +80,9 @@ class _Study:
     attributes, so a config that later gains seeds or cells goes on in the same study and folder.
     """
 
-    def __init__(self, config: StudyConfig, budget: str, out: Path, storage: str | None):
+    def __init__(self, config: StudyConfig, budget: str, out: Path, storage: str | None, only: Only = None):
         self.config, self.budget, self.out = config, budget, out
-        self.cells = {cell.run_id: cell for cell in sorted(config.expand(budget), key=lambda cell: cell.seed)}
+        self.cells = {cell.run_id: cell for cell in sorted(config.expand(budget, only), key=lambda cell: cell.seed)}
         self.run_ids = list(self.cells)
         self.study = optuna.create_study(
             study_name=f"{config.name}-{budget}",
@@ -159,12 +160,12 @@ class _Study:
             self.study.optimize(self.objective, n_trials=1, catch=(Exception,), callbacks=callbacks)
 
 
-def _worker(config_path: str, budget: str, out: str, storage: str | None, threads: int) -> None:
+def _worker(config_path: str, budget: str, out: str, storage: str | None, threads: int, only: Only) -> None:
     import torch
 
     torch.set_num_threads(threads)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    _Study(load_study(config_path), budget, Path(out), storage).work()
+    _Study(load_study(config_path), budget, Path(out), storage, only).work()
 
 
 def _record_study(config: StudyConfig, budget: str, out: Path) -> None:
@@ -181,10 +182,10 @@ def _record_study(config: StudyConfig, budget: str, out: Path) -> None:
     path.write_text(yaml.safe_dump(record, sort_keys=False))
 
 
-def status(config: StudyConfig, budget: str, out: Path) -> dict[str, list[str]]:
-    """Runs done (summary.json), failed (error.txt) and pending."""
+def status(config: StudyConfig, budget: str, out: Path, only: Only = None) -> dict[str, list[str]]:
+    """Runs done (summary.json), failed (error.txt) and pending (of the cells ``only`` keeps)."""
     done, failed, pending = [], [], []
-    for cell in config.expand(budget):
+    for cell in config.expand(budget, only):
         run_dir = _run_dir(out, cell)
         if (run_dir / "summary.json").exists():
             done.append(cell.run_id)
@@ -202,6 +203,7 @@ def run_study(
     workers: int = 1,
     storage: str | None = None,
     progress: bool = True,
+    only: dict[str, list[str]] | None = None,
 ) -> dict[str, Any]:
     """Run every cell and seed of a study config at ``budget`` into ``out``; return done/failed/pending.
 
@@ -211,14 +213,17 @@ def run_study(
     :param workers: local worker processes
     :param storage: Optuna storage URL shared by workers on many machines (default: journal file in ``out``)
     :param progress: show a progress bar
+    :param only: run only some values of some grid axes, as text (``{"task": ["hammer-v3"]}``); other
+        invocations on the same folder may run the rest at the same time
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     config = load_study(config_path)
+    selected = config.select(only or {})
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _record_study(config, budget, out)
-    before = status(config, budget, out)
+    before = status(config, budget, out, selected)
     total = len(before["done"]) + len(before["failed"]) + len(before["pending"])
     if not before["failed"] and not before["pending"]:
         if progress:
@@ -226,28 +231,34 @@ def run_study(
         return before | {"ran": []}
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = _Study(config, budget, out, storage)
+    study = _Study(config, budget, out, storage, selected)
     study.enqueue_retries(stale_running=storage is None)
     bar = tqdm(total=total, initial=len(before["done"]), desc=f"{config.name} ({budget})", disable=not progress)
+
+    def count_done(*_) -> None:  # the bar moves only when a run finishes: a log file gets one line a run
+        done = len(status(config, budget, out, selected)["done"])
+        if done != bar.n:
+            bar.update(done - bar.n)
+
     if workers == 1:
-        study.work(on_trial_end=lambda *_: bar.update(len(status(config, budget, out)["done"]) - bar.n))
+        study.work(on_trial_end=count_done)
     else:
         context = multiprocessing.get_context("spawn")
         threads = max(1, (os.cpu_count() or 1) // workers)
         processes = [
-            context.Process(target=_worker, args=(str(config.path), budget, str(out), storage, threads))
+            context.Process(target=_worker, args=(str(config.path), budget, str(out), storage, threads, selected))
             for _ in range(workers)
         ]
         for process in processes:
             process.start()
         while any(process.is_alive() for process in processes):
             time.sleep(2.0)
-            bar.update(len(status(config, budget, out)["done"]) - bar.n)
+            count_done()
         crashed = [p.pid for p in processes if p.exitcode != 0]
         if crashed:
             print(f"worker processes {crashed} exited abnormally; run the study again to finish their runs")
-    after = status(config, budget, out)
-    bar.update(len(after["done"]) - bar.n)
+    after = status(config, budget, out, selected)
+    count_done()
     bar.close()
     if after["failed"] and progress:
         print(f"{len(after['failed'])} run(s) failed, see error.txt in: " + ", ".join(after["failed"][:5]))
