@@ -77,13 +77,15 @@ class _Study:
     """The Optuna study of one (config, budget, output folder), and what remains to do in it.
 
     Each trial takes one run, seed by seed (seed 0 of every cell first) and records it in its user
-    attributes, so a config that later gains seeds or cells goes on in the same study and folder.
+    attributes, so a config that later gains seeds or cells goes on in the same study and folder. With
+    ``only``, new runs are taken from that part of the grid; a retry queued by another invocation on the
+    same folder is run by whichever worker is free.
     """
 
     def __init__(self, config: StudyConfig, budget: str, out: Path, storage: str | None, only: Only = None):
         self.config, self.budget, self.out = config, budget, out
-        self.cells = {cell.run_id: cell for cell in sorted(config.expand(budget, only), key=lambda cell: cell.seed)}
-        self.run_ids = list(self.cells)
+        self.cells = {cell.run_id: cell for cell in config.expand(budget)}  # a queued retry may name any of them
+        self.run_ids = [cell.run_id for cell in sorted(config.expand(budget, only), key=lambda cell: cell.seed)]
         self.study = optuna.create_study(
             study_name=f"{config.name}-{budget}",
             storage=make_storage(storage, out),
