@@ -98,6 +98,19 @@ def test_mc_returns_match_a_hand_computation(n_steps):
     assert sample.mc_returns.shape == (16, 1)
 
 
+def test_mc_return_bound_needs_a_buffer_that_stores_returns():
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    for buffer_args in (
+        {"replay_buffer_class": ReplayBuffer},
+        {"replay_buffer_class": ReturnReplayBuffer, "replay_buffer_kwargs": {"mc_returns": False}},
+    ):
+        with pytest.raises(ValueError, match="mc_return_bound=True needs the returns a ReturnReplayBuffer stores"):
+            QTransformer("MlpPolicy", "Pendulum-v1", mc_return_bound=True, **buffer_args)
+    model = QTransformer("MlpPolicy", "Pendulum-v1", mc_return_bound=True, replay_buffer_class=ReturnReplayBuffer)
+    assert model.replay_buffer.mc_returns is not None  # a given ReturnReplayBuffer gets the returns
+
+
 @pytest.mark.parametrize("mc_return_bound", [False, True])
 def test_replay_round_trip_cuts_the_ongoing_episode(tmp_path, mc_return_bound):
     kwargs = dict(mc_return_bound=mc_return_bound, gamma=0.9, learning_starts=50, batch_size=8)

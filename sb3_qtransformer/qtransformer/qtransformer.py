@@ -244,8 +244,15 @@ class QTransformer(OffPolicyAlgorithm):
         # n-step or Monte-Carlo returns: one buffer for both, which also supports optimize_memory_usage
         if self.replay_buffer_class is None and (self.n_steps > 1 or self.mc_return_bound):
             self.replay_buffer_class = ReturnReplayBuffer
+        if self.replay_buffer_class is not None and issubclass(self.replay_buffer_class, ReturnReplayBuffer):
             own = {"n_steps": self.n_steps, "gamma": self.gamma, "mc_returns": self.mc_return_bound}
             self.replay_buffer_kwargs = {**own, **self.replay_buffer_kwargs}
+        if self.mc_return_bound and not (self.replay_buffer_kwargs or {}).get("mc_returns", False):
+            raise ValueError(
+                "mc_return_bound=True needs the returns a ReturnReplayBuffer stores (mc_returns=True); got "
+                f"replay_buffer_class={self.replay_buffer_class}, replay_buffer_kwargs={self.replay_buffer_kwargs}. "
+                "Leave replay_buffer_class=None to get one."
+            )
         with warnings.catch_warnings():  # our buffer above is set up with n_steps
             warnings.filterwarnings("ignore", message="`n_steps=.*` is ignored because a custom")
             super()._setup_model()
@@ -317,7 +324,7 @@ class QTransformer(OffPolicyAlgorithm):
             replay_data.dones,
             discounts,
         )  # (B, N)
-        if self.mc_return_bound and hasattr(replay_data, "mc_returns"):
+        if self.mc_return_bound:
             # Q(s, a^{1:i}) >= Q(s, a) >= the return the data obtained (Q-Transformer's lower bound)
             targets = targets.maximum(replay_data.mc_returns * self.reward_scale)
         targets = targets.unsqueeze(2).expand_as(q_taken)  # every twin head fits the same target
