@@ -3,7 +3,7 @@ periodic deterministic evaluation, checkpoints to resume from, and plain result 
 
 Files written to the run folder:
 
-- ``config.json``: the resolved configuration, package versions
+- ``config.json``: the resolved configuration, package versions, CPU and source commit
 - ``eval.csv``: step (the protocol's x-axis), mean_reward, std_reward, success_rate, wall_time_s,
   timesteps (SB3's count); clean reward, no noise
 - ``model.zip``: the latest checkpoint (saved after every evaluation and at the end)
@@ -18,6 +18,7 @@ import csv
 import dataclasses
 import json
 import platform
+import subprocess
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -116,9 +117,33 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def source_commit() -> str | None:
+    """The git commit of this package's source (``-dirty`` with uncommitted changes), if it runs from a checkout."""
+    source = Path(__file__).resolve().parent
+    if "site-packages" in source.parts:  # an installed copy: a repository around it is not its source
+        return None
+    try:
+        described = subprocess.run(
+            ["git", "describe", "--always", "--dirty", "--abbrev=12"],
+            cwd=source,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if described.returncode != 0:
+        return None
+    return described.stdout.strip() or None
+
+
 def package_versions() -> dict[str, str]:
-    """Python's and :data:`PACKAGES`' versions and the CPU: what a run's numbers may depend on across machines."""
+    """Python's and :data:`PACKAGES`' versions, the CPU and the source commit (when run from a git checkout):
+    what a run's numbers may depend on across machines."""
     found = {"python": platform.python_version(), "cpu": cpu_model()}
+    commit = source_commit()
+    if commit is not None:
+        found["commit"] = commit
     for name in PACKAGES:
         try:
             found[name] = version(name)

@@ -40,6 +40,11 @@ def test_train_end_to_end_then_resume(tmp_path, capsys):
     config = json.loads((out / "config.json").read_text())
     assert config["config"]["task"] == "door-unlock-v3" and "torch" in config["versions"]
     assert config["versions"]["mujoco"] != "not installed" and config["versions"]["cpu"]  # runs differ across hosts
+    head = subprocess.run(
+        ["git", "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent
+    )
+    if head.returncode == 0 and "site-packages" not in Path(sys.modules["sb3_qtransformer"].__file__).parts:
+        assert config["versions"]["commit"].startswith(head.stdout.strip())  # the code that ran, from its checkout
     assert QTransformer.load(out / "model.zip").num_timesteps == 300
 
     # a finished run is left alone
