@@ -13,7 +13,7 @@ protocol's x-axis does, QTransformer takes the protocol's hyperparameters and SA
 ``--normalize-obs`` runs every algorithm on SB3's ``VecNormalize`` of the observations (running mean and s.d.,
 rewards untouched); ``--obs-sd-floor F`` does so with ``VecNormalize(epsilon=F**2)``, so no dimension is divided by
 less than F (near-constant dimensions stay near 0 instead of being blown up); ``--save-models`` keeps each final
-model (for ``benchmarks/diagnose_failures.py``).
+model (``ALGO_seedS.zip``, to load and inspect).
 
     python benchmarks/learning.py --task door-unlock-v3 --steps 50000 --seeds 0 1 2
     python benchmarks/learning.py --protocol paper --algos sac --steps 200000 --eval-freq 10000 --seeds 0 1 2
@@ -81,7 +81,7 @@ def run(
     callbacks = [callback] if lr_schedule is None else [callback, LRScheduleCallback(lr_schedule)]
     model.learn(protocol.sb3_timesteps(steps, 1), callback=callbacks)
     print(f"{algo} seed {seed}: {steps} steps in {time.perf_counter() - start:.0f}s", flush=True)
-    if save_model:  # for benchmarks/diagnose_failures.py
+    if save_model:
         model.save(out_dir / f"{algo}_seed{seed}.zip")
         if normalize_obs:
             env.save(str(out_dir / f"{algo}_seed{seed}_vecnormalize.pkl"))

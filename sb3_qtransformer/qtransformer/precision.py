@@ -3,10 +3,11 @@
 Weights stay fp32 (the optimizer's master copy); the final LayerNorm, the Q-head, the targets, the
 losses and the argmax over bins run in fp32, so Q-values keep fp32 resolution.
 
-Measured on 2-core CPUs (``benchmarks/speed.py``, ``benchmarks/ab_update.py``): bf16 speeds up an update
-of the paper's network (width 128, 2 layers) by 20-80%, and of the default width-64 one by 8-14% at batch 256
-and 23% at 512 (AVX512-BF16 EPYC), with the same learning curves (docs/results.md); narrower networks are
-bound by small element-wise ops, and the one-token greedy decode at small batches is slowed by the casts.
+Measured on 2-core CPUs (``benchmarks/speed.py``; the A/B update script before it is in git history): bf16
+speeds up an update of the paper's network (width 128, 2 layers) by 20-80%, and of the default width-64 one
+by 8-14% at batch 256 and 23% at 512 (AVX512-BF16 EPYC), with the same learning curves (docs/results.md);
+narrower networks are bound by small element-wise ops, and the one-token greedy decode at small batches is
+slowed by the casts.
 So ``"auto"`` turns it on for widths >= ``BF16_MIN_WIDTH`` and decodes small batches in fp32.
 """
 
