@@ -91,3 +91,17 @@ def test_the_product_speaks_of_the_project_alone():
                 if LOG_WORDS.search(line):
                     offenders.append(f"{relative}:{number}: {line.strip()[:80]}")
     assert not offenders, "\n".join(offenders[:20])
+
+
+def test_every_file_the_product_names_exists():
+    named = re.compile(
+        r"\b(?:benchmarks|sb3_qtransformer|tests|notebooks|zoo_configs|docs)/[\w/.-]*\.(?:py|sh|ipynb|yml|md)\b"
+    )
+    missing = []
+    for path in product_files():
+        relative = path.relative_to(ROOT)
+        if relative.parts[:2] == ("benchmarks", "results") or path.suffix not in (".md", ".py", ".yml", ".toml"):
+            continue
+        for number, line in enumerate(path.read_text(errors="ignore").splitlines(), 1):
+            missing += [f"{relative}:{number}: {name}" for name in named.findall(line) if not (ROOT / name).exists()]
+    assert not missing, "\n".join(missing[:20])
