@@ -266,4 +266,6 @@ def test_only_runs_part_of_a_grid_and_the_rest_goes_on(tmp_path, capsys):
     assert "write AXIS=VALUE" in capsys.readouterr().err
     assert main([*args, "--only", "seed=0"]) == 2
     assert "--only axis 'seed' unknown; choose among ['agents', 'lr_schedule']" in capsys.readouterr().err
+    assert main([*args, "--budget", "huge"]) == 2
+    assert "unknown budget 'huge'; choose one of ['smoke']" in capsys.readouterr().err
     assert not other.exists()  # refused before anything was written

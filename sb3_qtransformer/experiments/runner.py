@@ -222,6 +222,7 @@ def run_study(
         raise ValueError(f"workers must be >= 1, got {workers}")
     config = load_study(config_path)
     selected = config.select(only or {})
+    config.expand(budget, selected)  # an unknown budget or a bad cell fails here, before anything is written
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _record_study(config, budget, out)
