@@ -123,18 +123,15 @@ def source_commit() -> str | None:
     if "site-packages" in source.parts:  # an installed copy: a repository around it is not its source
         return None
     try:
-        described = subprocess.run(
-            ["git", "describe", "--always", "--dirty", "--abbrev=12"],
-            cwd=source,
-            capture_output=True,
-            text=True,
-            timeout=10,
-        )
+        head, changes = [
+            subprocess.run(["git", *command], cwd=source, capture_output=True, text=True, timeout=10)
+            for command in (["rev-parse", "--short=12", "HEAD"], ["status", "--porcelain", "--untracked-files=no"])
+        ]
     except (OSError, subprocess.SubprocessError):
         return None
-    if described.returncode != 0:
+    if head.returncode != 0 or not head.stdout.strip():
         return None
-    return described.stdout.strip() or None
+    return head.stdout.strip() + ("-dirty" if changes.stdout.strip() else "")
 
 
 def package_versions() -> dict[str, str]:
