@@ -35,6 +35,8 @@ PUBLISHED = {
     "reach-wall-v3": {"SAC": 0.10, "TD-MPC2": 0.87},
     "plate-slide-v3": {"SAC": 0.83, "TD-MPC2": 1.00},
 }
+# the seed code's one-agent run of each task its published logs hold (the paper's env protocol and network)
+SEED_CODE_TASKS = {"door-unlock-v3": "linear", "hammer-v3": "mw-hammer 300000-change-after 180000"}
 
 
 def eval_runs(pattern: str) -> list[pd.DataFrame]:
@@ -75,7 +77,7 @@ def cell(runs: list[pd.DataFrame], step: int) -> str:
 
 
 def headline_table() -> str:
-    seed_code = seed_code_run("linear")
+    seed_code = seed_code_run(SEED_CODE_TASKS["door-unlock-v3"])
     rows = [
         ("door-unlock, `--protocol paper-small`, 1 agent", 200_000,
          eval_runs("four_tasks/runs/algo-qtransformer__task-door-unlock-v3/seed*"),
@@ -104,8 +106,8 @@ def hours_per_run(pattern: str) -> str:
 def four_tasks_table() -> str:
     lines = [
         "| task | QTransformer | SAC | SAC (published) | TD-MPC2 (published) | QTransformer - TD-MPC2 | "
-        "hours a run, QTransformer / SAC |",
-        "|---|---|---|---|---|---|---|",
+        "hours a run, QTransformer / SAC | the paper's seed code (1 run) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for task in FOUR_TASKS:
         patterns = {algo: f"four_tasks/runs/algo-{algo}__task-{task}/seed*" for algo in ("qtransformer", "sac")}
@@ -118,9 +120,24 @@ def four_tasks_table() -> str:
         hours = " / ".join(hours_per_run(pattern) for pattern in patterns.values())
         lines.append(
             f"| {task} | {cell(qt, 200_000)} | {cell(sac, 200_000)} | {published['SAC']:.2f} | "
-            f"{published['TD-MPC2']:.2f} | {gap} | {hours} |"
+            f"{published['TD-MPC2']:.2f} | {gap} | {hours} | {seed_code_cell(task, 200_000)} |"
         )
     return "\n".join(lines)
+
+
+def seed_code_cell(task: str, step: int) -> str:
+    """The seed code's one-agent success at ``step`` on ``task`` (``-`` where its logs hold no such run)."""
+    if task not in SEED_CODE_TASKS:
+        return "-"
+    value = success_at(seed_code_run(SEED_CODE_TASKS[task]), step)
+    return "-" if value is None else f"{value:.1f}"
+
+
+def plot_seed_code(ax, experiment: str, last_step: int) -> None:
+    """The seed code's one-agent curve up to ``last_step``, as a thin black line."""
+    run = seed_code_run(experiment)
+    run = run[run["step"] <= last_step]
+    ax.plot(run["step"], run["success_rate"], color="k", lw=1, label="the paper's seed code (1)")
 
 
 def plot_curves(ax, runs: list[pd.DataFrame], label: str, color: str | None = None) -> None:
@@ -137,9 +154,7 @@ def main_job_figure(path: Path) -> None:
     fig, ax = plt.subplots(figsize=(6, 3.6))
     plot_curves(ax, eval_runs("four_tasks/runs/algo-qtransformer__task-door-unlock-v3/seed*"), "QTransformer")
     plot_curves(ax, option_runs("door_unlock_paper_sac", "sac"), "SAC")
-    seed_code = seed_code_run("linear")
-    seed_code = seed_code[seed_code["step"] <= 200_000]
-    ax.plot(seed_code["step"], seed_code["success_rate"], color="k", lw=1, label="the paper's seed code (1)")
+    plot_seed_code(ax, SEED_CODE_TASKS["door-unlock-v3"], 200_000)
     ax.set(
         xlabel="env steps", ylabel="success rate", ylim=(-0.03, 1.03), title="door-unlock-v3, --protocol paper-small"
     )
@@ -157,6 +172,8 @@ def four_tasks_figure(path: Path) -> None:
             plot_curves(ax, eval_runs(f"four_tasks/runs/algo-{algo}__task-{task}/seed*"), label, color)
         for (name, value), marker in zip(PUBLISHED[task].items(), ("s", "*"), strict=True):
             ax.plot([200_000], [value], marker, color="gray" if name == "SAC" else "k", label=f"{name} (published)")
+        if task in SEED_CODE_TASKS:
+            plot_seed_code(ax, SEED_CODE_TASKS[task], 200_000)
         ax.set(title=task, xlabel="env steps", xlim=(0, 210_000), ylim=(-0.03, 1.03))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
