@@ -8,7 +8,6 @@ gives the IQM and its 95% stratified-bootstrap interval (rliable), with the numb
 ``tests/test_docs.py`` checks that the committed tables equal what this script computes.
 """
 
-import json
 import re
 from pathlib import Path
 
@@ -97,10 +96,17 @@ def headline_table() -> str:
     return "\n".join(lines)
 
 
+def run_wall_time(run: pd.DataFrame) -> float:
+    """A run's wall time over all its invocations: ``eval.csv``'s clock restarts at 0 where a run resumed."""
+    clock = run["wall_time_s"].to_numpy()
+    steps = np.diff(clock, prepend=0.0)
+    return float(np.where(steps < 0, clock, steps).sum())
+
+
 def hours_per_run(pattern: str) -> str:
     """Mean wall time of the finished runs matching ``pattern``, in hours (``-`` for none)."""
-    summaries = [json.loads(path.read_text()) for path in sorted(RESULTS.glob(f"{pattern}/summary.json"))]
-    return f"{np.mean([summary['wall_time_s'] for summary in summaries]) / 3600:.1f}" if summaries else "-"
+    runs = eval_runs(pattern)
+    return f"{np.mean([run_wall_time(run) for run in runs]) / 3600:.1f}" if runs else "-"
 
 
 def four_tasks_table() -> str:
@@ -138,6 +144,35 @@ def plot_seed_code(ax, experiment: str, last_step: int) -> None:
     run = seed_code_run(experiment)
     run = run[run["step"] <= last_step]
     ax.plot(run["step"], run["success_rate"], color="k", lw=1, label="the paper's seed code (1)")
+
+
+# hammer at the four-task grid's settings, against one change each (`sb3-qtransformer train ... --out DIR/seedK`)
+HAMMER_ARMS = {
+    "the defaults": "four_tasks/runs/algo-qtransformer__task-hammer-v3",
+    "`--hyperparams eta=0.1`": "hammer_options/eta0.1",
+    "`--lr-schedule linear`": "hammer_options/lr-linear",
+}
+
+
+def hammer_options_table() -> str:
+    """Each finished hammer run of each arm: success at 200k, its mean over the evaluations at 150k-200k, and its
+    best evaluation."""
+    lines = [
+        "| arm | seed | success at 200k | mean success, 150k-200k | best evaluation (env steps) | runs in |",
+        "|---|---|---|---|---|---|",
+    ]
+    for arm, folder in HAMMER_ARMS.items():
+        for path in sorted(RESULTS.glob(f"{folder}/seed*/eval.csv")):
+            if not (path.parent / "summary.json").exists():
+                continue
+            run = pd.read_csv(path)
+            late = run[run["step"] >= 150_000]["success_rate"].mean()
+            best = run.loc[run["success_rate"].idxmax()]
+            lines.append(
+                f"| {arm} | {path.parent.name.removeprefix('seed')} | {success_at(run, 200_000):.1f} | {late:.2f} | "
+                f"{best['success_rate']:.1f} ({int(best['step']):,}) | `{folder}` |"
+            )
+    return "\n".join(lines)
 
 
 def plot_curves(ax, runs: list[pd.DataFrame], label: str, color: str | None = None) -> None:
@@ -439,6 +474,7 @@ def fig5_figure(path: Path) -> None:
 TABLES = {
     "headline": headline_table,
     "four_tasks": four_tasks_table,
+    "hammer_options": hammer_options_table,
     "noise": noise_table,
     "tried": tried_table,
     "options": options_table,

@@ -37,7 +37,7 @@ def test_docs_build_with_warnings_as_errors(tmp_path):
     assert (tmp_path / "algorithm.html").is_file() and (tmp_path / "api.html").is_file()
 
 
-TABLES = ["headline", "four_tasks", "noise", "tried", "options", "fig5", "fig5_claims"]
+TABLES = ["headline", "four_tasks", "hammer_options", "noise", "tried", "options", "fig5", "fig5_claims"]
 
 
 def test_every_table_is_checked():
