@@ -78,6 +78,15 @@ def test_fill_tables_replaces_only_between_its_markers():
     assert module.fill_tables(filled, {"x": "new", "y": "Y1\nY2"}) == filled
 
 
+def test_a_resumed_run_counts_the_wall_time_of_every_invocation():
+    pd = pytest.importorskip("pandas")
+    module = figures()
+    once = pd.DataFrame({"wall_time_s": [10.0, 20.0, 30.0]})
+    resumed = pd.DataFrame({"wall_time_s": [10.0, 20.0, 5.0, 15.0]})  # the clock restarts where the run resumed
+    assert module.run_wall_time(once) == 30.0
+    assert module.run_wall_time(resumed) == 35.0
+
+
 def test_the_product_speaks_of_the_project_alone():
     offenders = []
     for path in product_files():
