@@ -38,11 +38,15 @@ PUBLISHED = {
 SEED_CODE_TASKS = {"door-unlock-v3": "linear", "hammer-v3": "mw-hammer 300000-change-after 180000"}
 
 
-def eval_runs(pattern: str) -> list[pd.DataFrame]:
-    """``eval.csv`` of every finished run (its ``summary.json`` written) matching ``pattern`` under
+def finished_runs(pattern: str) -> list[Path]:
+    """Folders of every finished run (its ``summary.json`` written) matching ``pattern`` under
     ``benchmarks/results``: a run still under way counts once it ends."""
-    paths = sorted(RESULTS.glob(f"{pattern}/eval.csv"))
-    return [pd.read_csv(path) for path in paths if (path.parent / "summary.json").exists()]
+    return [path.parent for path in sorted(RESULTS.glob(f"{pattern}/summary.json"))]
+
+
+def eval_runs(pattern: str) -> list[pd.DataFrame]:
+    """``eval.csv`` of every finished run matching ``pattern``."""
+    return [pd.read_csv(run / "eval.csv") for run in finished_runs(pattern)]
 
 
 def option_runs(name: str, arm: str) -> list[pd.DataFrame]:
@@ -162,14 +166,12 @@ def hammer_options_table() -> str:
         "|---|---|---|---|---|---|",
     ]
     for arm, folder in HAMMER_ARMS.items():
-        for path in sorted(RESULTS.glob(f"{folder}/seed*/eval.csv")):
-            if not (path.parent / "summary.json").exists():
-                continue
-            run = pd.read_csv(path)
+        for run_dir in finished_runs(f"{folder}/seed*"):
+            run = pd.read_csv(run_dir / "eval.csv")
             late = run[run["step"] >= 150_000]["success_rate"].mean()
             best = run.loc[run["success_rate"].idxmax()]
             lines.append(
-                f"| {arm} | {path.parent.name.removeprefix('seed')} | {success_at(run, 200_000):.1f} | {late:.2f} | "
+                f"| {arm} | {run_dir.name.removeprefix('seed')} | {success_at(run, 200_000):.1f} | {late:.2f} | "
                 f"{best['success_rate']:.1f} ({int(best['step']):,}) | `{folder}` |"
             )
     return "\n".join(lines)
