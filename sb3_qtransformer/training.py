@@ -169,13 +169,13 @@ class SaveLatest(BaseCallback):
 def save_checkpoint(model: OffPolicyAlgorithm, path: Path) -> None:
     """The model to ``path`` and its replay buffer's filled rows to ``replay.npz`` beside it.
 
-    Each file is written beside its target and then renamed over it, so a run killed mid-write keeps
-    its previous checkpoint whole (``load_replay`` then finds the buffer's step mismatched, at worst).
+    Each file is written beside its target and then renamed over it, the model last: a run killed while
+    writing either keeps its previous model and buffer whole, and from the same step.
     """
-    if model.replay_buffer is not None:
-        save_replay(model.replay_buffer, path.with_name(REPLAY_FILE), model.num_timesteps)
     partial = path.with_name(path.stem + ".partial.zip")
     model.save(partial)
+    if model.replay_buffer is not None:
+        save_replay(model.replay_buffer, path.with_name(REPLAY_FILE), model.num_timesteps)
     partial.replace(path)
 
 

@@ -13,6 +13,7 @@ from sb3_qtransformer import QTransformer
 from sb3_qtransformer.agents import make_agents
 from sb3_qtransformer.cli import main
 from sb3_qtransformer.protocols import get_protocol
+from sb3_qtransformer.qtransformer.buffers import load_replay
 from sb3_qtransformer.training import save_checkpoint
 from tests.conftest import SMALL_POLICY
 
@@ -151,6 +152,17 @@ def test_checkpoint_survives_a_write_that_dies(tmp_path, monkeypatch):
     with pytest.raises(OSError, match="no space"):
         save_checkpoint(model, path)
     assert QTransformer.load(path).num_timesteps == 40  # the previous checkpoint, whole
+
+    def dies_mid_replay(*_, **__):
+        raise OSError("no space left on device")
+
+    monkeypatch.undo()
+    monkeypatch.setattr(np, "savez_compressed", dies_mid_replay)
+    with pytest.raises(OSError, match="no space"):
+        save_checkpoint(model, path)
+    resumed = QTransformer.load(path)
+    assert resumed.num_timesteps == 40  # the model and its buffer stay at one step
+    assert load_replay(resumed.replay_buffer, tmp_path / "replay.npz", resumed.num_timesteps)
 
 
 def test_a_missing_extra_is_named(monkeypatch, capsys):
