@@ -67,6 +67,13 @@ def test_fig5_cpu_budget_is_paper_small_six_arms_two_seeds():
     assert noise_free == same
 
 
+def test_only_leaves_the_budgets_own_sub_grid_whole():
+    # another invocation's retry may name any cell, so a selection must not narrow the budget for later calls
+    study = load_study(CONFIGS / "auc_tasks.yml")
+    assert len(study.expand("cpu", study.select({"arm": ["mu20-plain"]}))) == 4 * 2
+    assert len(study.expand("cpu")) == 4 * 6 * 2
+
+
 def test_expansion_values_and_budget_merge():
     study = load_study(CONFIGS / "lr_schedules_agents.yml")
     cells = study.expand("smoke")

@@ -158,7 +158,7 @@ class StudyConfig:
         scale = dict(self.budgets[budget])
         seeds = int(scale.pop("seeds", 1))
         hyperparams = {**self.base.get("hyperparams", {}), **scale.pop("hyperparams", {})}
-        subgrid = scale.pop("grid", {})
+        subgrid = dict(scale.pop("grid", {}))  # a copy: `only` must not narrow the budget itself
         for name, kept in (only or {}).items():
             subgrid[name] = [label for label in subgrid.get(name, kept) if label in kept]
         names = list(self.grid)
