@@ -192,7 +192,11 @@ def add_study_parser(sub) -> None:
     actions = study.add_subparsers(dest="action", required=True)
     run = actions.add_parser("run", help="run every cell and seed of a study config (resumable)")
     run.add_argument("config", type=Path, help="study config, e.g. zoo_configs/noise_fixed_mean.yml")
-    run.add_argument("--budget", default="smoke", help="smoke (CI-sized), reduced, or paper")
+    run.add_argument(
+        "--budget",
+        default="smoke",
+        help="one of the config's budgets, e.g. smoke (CI-sized), cpu, paper (default: smoke)",
+    )
     run.add_argument("--out", type=Path, default=None, help="results folder (default: studies/<name>-<budget>)")
     run.add_argument("--workers", type=int, default=1, help="local worker processes")
     run.add_argument("--storage", default=None, help="Optuna storage shared by workers on many machines")
