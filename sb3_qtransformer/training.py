@@ -38,6 +38,7 @@ from sb3_qtransformer.evaluation import CSV_FIELDS, EvalCSVCallback
 from sb3_qtransformer.protocols import get_protocol
 from sb3_qtransformer.qtransformer import QTransformer
 from sb3_qtransformer.qtransformer.buffers import load_replay, save_replay
+from sb3_qtransformer.qtransformer.precision import bf16_supported
 from sb3_qtransformer.schedules import LRScheduleCallback, check_schedule_name
 
 REPLAY_FILE = "replay.npz"
@@ -135,9 +136,10 @@ def source_commit() -> str | None:
 
 
 def package_versions() -> dict[str, str]:
-    """Python's and :data:`PACKAGES`' versions, the CPU and the source commit (when run from a git checkout):
-    what a run's numbers may depend on across machines."""
-    found = {"python": platform.python_version(), "cpu": cpu_model()}
+    """Python's and :data:`PACKAGES`' versions, the CPU, whether it runs bf16 fast (then ``precision="auto"`` trains
+    the default network in bf16) and the source commit (when run from a git checkout): what a run's numbers may
+    depend on across machines."""
+    found = {"python": platform.python_version(), "cpu": cpu_model(), "cpu_bf16": str(bf16_supported("cpu")).lower()}
     commit = source_commit()
     if commit is not None:
         found["commit"] = commit

@@ -41,6 +41,7 @@ def test_train_end_to_end_then_resume(tmp_path, capsys):
     config = json.loads((out / "config.json").read_text())
     assert config["config"]["task"] == "door-unlock-v3" and "torch" in config["versions"]
     assert config["versions"]["mujoco"] != "not installed" and config["versions"]["cpu"]  # runs differ across hosts
+    assert config["versions"]["cpu_bf16"] in ("true", "false")
     head = subprocess.run(
         ["git", "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent
     )
