@@ -242,6 +242,16 @@ def test_bf16_training_runs_its_attention_through_the_compiled_product(monkeypat
     assert shapes[1:] == [((8, 2, 3, 32), th.bfloat16, None)]  # no dropout outside training
 
 
+def test_bf16_attention_inside_a_compiled_loss_joins_its_graph_without_a_cache_warning():
+    # the compiled loss and decode trace causal_attention: it must not trace through compiled_attention's cache
+    q, k, v = (t.detach() for t in _qkv(th.bfloat16))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = th.compile(attention.causal_attention, dynamic=False)(q, k, v)
+    assert not [w for w in caught if "lru_cache" in str(w.message)]
+    th.testing.assert_close(out, attention.written_out_attention(q, k, v))
+
+
 def test_attention_compile_failure_falls_back_to_sdpa(monkeypatch):
     def broken(*args, **kwargs):
         raise RuntimeError("no C++ compiler")

@@ -49,10 +49,13 @@ def causal_attention(q: th.Tensor, k: th.Tensor, v: th.Tensor, dropout_p: float 
     """Causal attention of (B, heads, T, d) tensors: the compiled written-out product for bf16 on CPU, else SDPA."""
     global use_compiled
     if use_compiled and q.dtype == th.bfloat16 and q.device.type == "cpu":
+        # inside a compiled loss or decode, the written-out product joins that graph (Dynamo inlines a nested
+        # compile anyway, and warns when it traces through the cache of compiled_attention)
+        attend = written_out_attention if th.compiler.is_compiling() else compiled_attention()
         try:
             if dropout_p > 0:
-                return compiled_attention()(q, k, v, *keep_mask((*q.shape[:-1], q.shape[-2]), dropout_p, q.device))
-            return compiled_attention()(q, k, v)
+                return attend(q, k, v, *keep_mask((*q.shape[:-1], q.shape[-2]), dropout_p, q.device))
+            return attend(q, k, v)
         except Exception as error:  # no C++ toolchain, an unsupported op, ...: SDPA from now on
             warnings.warn(
                 f"causal_attention: torch.compile failed ({type(error).__name__}: {error}); using SDPA",
