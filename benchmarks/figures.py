@@ -155,6 +155,7 @@ HAMMER_ARMS = {
     "the defaults": "four_tasks/runs/algo-qtransformer__task-hammer-v3",
     "`--hyperparams eta=0.1`": "hammer_options/eta0.1",
     "`--lr-schedule linear`": "hammer_options/lr-linear",
+    "`--hyperparams exploration_final_eps=0.1`": "hammer_options/eps0.1",
 }
 
 
