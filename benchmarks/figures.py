@@ -8,6 +8,7 @@ gives the IQM and its 95% stratified-bootstrap interval (rliable), with the numb
 ``tests/test_docs.py`` checks that the committed tables equal what this script computes.
 """
 
+import json
 import re
 from pathlib import Path
 
@@ -156,6 +157,8 @@ HAMMER_ARMS = {
     "`--hyperparams eta=0.1`": "hammer_options/eta0.1",
     "`--lr-schedule linear`": "hammer_options/lr-linear",
     "`--hyperparams exploration_final_eps=0.1`": "hammer_options/eps0.1",
+    '`--hyperparams "policy_kwargs={n_bins: 32}"`': "hammer_options/bins32",
+    "`--hyperparams mc_return_bound=true`": "hammer_options/mc-bound",
 }
 
 
@@ -474,6 +477,23 @@ def fig5_figure(path: Path) -> None:
     plt.close(fig)
 
 
+def provenance_table(study: str) -> str:
+    """Where a study's finished runs come from, from each ``config.json``'s ``versions``: per CPU and precision,
+    the number of runs and the code commits they ran (``+``: with uncommitted changes in the tree)."""
+    groups: dict[tuple[str, str], list[str]] = {}
+    for run_dir in finished_runs(f"{study}/runs/*/seed*"):
+        versions = json.loads((run_dir / "config.json").read_text()).get("versions", {})
+        precision = {"true": "bf16", "false": "fp32"}.get(versions.get("cpu_bf16"), "not recorded")
+        groups.setdefault((versions.get("cpu", "not recorded"), precision), []).append(versions.get("commit"))
+    lines = ["| CPU | precision (`cpu_bf16`) | runs | code commits (`versions.commit`) |", "|---|---|---|---|"]
+    for (cpu, precision), commits in sorted(groups.items()):
+        named = sorted({commit[:7] + ("+" if commit.endswith("-dirty") else "") for commit in commits if commit})
+        unnamed = sum(commit is None for commit in commits)
+        listed = ", ".join(named) + (f"{', ' if named else ''}not recorded ({unnamed})" if unnamed else "")
+        lines.append(f"| {cpu} | {precision} | {len(commits)} | {listed} |")
+    return "\n".join(lines)
+
+
 TABLES = {
     "headline": headline_table,
     "four_tasks": four_tasks_table,
@@ -483,6 +503,8 @@ TABLES = {
     "options": options_table,
     "fig5": fig5_table,
     "fig5_claims": fig5_claims_table,
+    "four_tasks_provenance": lambda: provenance_table("four_tasks"),
+    "fig5_provenance": lambda: provenance_table("auc_tasks"),
 }
 MARKER = re.compile(r"(<!-- table: (\w+) -->\n)(.*?)(<!-- /table -->)", re.S)
 

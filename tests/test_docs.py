@@ -37,7 +37,18 @@ def test_docs_build_with_warnings_as_errors(tmp_path):
     assert (tmp_path / "algorithm.html").is_file() and (tmp_path / "api.html").is_file()
 
 
-TABLES = ["headline", "four_tasks", "hammer_options", "noise", "tried", "options", "fig5", "fig5_claims"]
+TABLES = [
+    "headline",
+    "four_tasks",
+    "four_tasks_provenance",
+    "hammer_options",
+    "noise",
+    "tried",
+    "options",
+    "fig5",
+    "fig5_claims",
+    "fig5_provenance",
+]
 
 
 def test_every_table_is_checked():
