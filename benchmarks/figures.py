@@ -159,6 +159,8 @@ HAMMER_ARMS = {
     "`--hyperparams exploration_final_eps=0.1`": "hammer_options/eps0.1",
     '`--hyperparams "policy_kwargs={n_bins: 32}"`': "hammer_options/bins32",
     "`--hyperparams mc_return_bound=true`": "hammer_options/mc-bound",
+    "`--hyperparams reward_scale=0.05`": "hammer_options/reward-scale0.05",
+    "`--hyperparams target_update_interval=1`": "hammer_options/target-every1",
 }
 
 
