@@ -482,7 +482,7 @@ def fig5_figure(path: Path) -> None:
 def provenance_table(study: str) -> str:
     """Where a study's finished runs come from, from each ``config.json``'s ``versions``: per CPU and precision,
     the number of runs and the code commits they ran (``+``: with uncommitted changes in the tree)."""
-    groups: dict[tuple[str, str], list[str]] = {}
+    groups: dict[tuple[str, str], list[str | None]] = {}
     for run_dir in finished_runs(f"{study}/runs/*/seed*"):
         versions = json.loads((run_dir / "config.json").read_text()).get("versions", {})
         precision = {"true": "bf16", "false": "fp32"}.get(versions.get("cpu_bf16"), "not recorded")
